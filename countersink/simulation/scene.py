@@ -1,0 +1,354 @@
+"""The 3D scene a pixel sees: a textured flat panel with countersunk holes, lit by lights on the camera.
+
+Geometry (panel frame, mm): the surface is Z = 0. A countersink is a cone whose radius is R at Z = 0
+and r at Z = -Z' (the cone wall), continued by a through hole of radius r (dark). A plain hole is the
+through hole alone. Rays are cast from the camera centre through each pixel (distortion removed), so
+parallax between the surface edge (Z) and the inner edge (Z + Z') is real.
+
+Appearance (linear radiance, arbitrary units normalised so the lit surface is about 1):
+
+- surface: Lambertian, albedo ``surface_albedo * exp(texture)``, where the texture is a band-limited
+  random log-albedo field (machining marks, stains) plus sparse scratches, pre-filtered to the pixel
+  footprint so that point-sampling it does not alias;
+- cone wall: its own albedo (cutter-finished), Lambertian plus a Blinn-Phong specular lobe. The lights
+  ride on the camera, so the highlight moves with the camera and not with the surface: these are the
+  outliers the Huber fit exists for;
+- through hole: dark (``hole_albedo``);
+- irradiance falls off with the inverse square of the distance to each light.
+
+Edges are anti-aliased by the pixel's footprint: a pixel integrates over its area (box, 1 px) blurred by
+the lens (Gaussian, ``psf_sigma_px``); near an edge the coverage is the CDF of that footprint at the
+signed distance to the edge, in pixels, measured in the edge's own plane (Z for R, Z + Z' for r).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from countersink.workpiece import TrueHole
+
+# holes array columns
+H_X, H_Y, H_R, H_RIN, H_DEPTH, H_TAN, H_CS = range(7)
+N_HOLE_COLS = 7
+GRID_SLOTS = 4
+
+
+@dataclass(frozen=True)
+class Appearance:
+    """Reflectance and lighting parameters (dimensionless unless named).
+
+    These are assumptions about a machined aluminium panel under a camera-mounted light, not measured
+    values; the evaluation varies them to show what the method is sensitive to.
+    """
+
+    surface_albedo: float = 0.5
+    texture_log_std: float = 0.05  # std of log-albedo of the band-limited texture
+    texture_scale_mm: float = 1.5  # correlation length of the texture
+    scratch_density_per_cm2: float = 0.5
+    scratch_log_contrast: float = 0.25
+    cone_albedo: float = 0.35
+    cone_specular: float = 0.6
+    cone_shininess: float = 8.0
+    hole_albedo: float = 0.02
+    ambient: float = 0.02
+    light_offsets_mm: tuple[tuple[float, float, float], ...] = ((0.0, -30.0, 0.0), (0.0, 30.0, 0.0))
+    psf_sigma_px: float = 0.3
+    texture_texel_mm: float = 0.05
+    texture_size_texels: int = 2048
+
+
+@dataclass(frozen=True)
+class SceneArrays:
+    """Flat arrays the compiled renderer reads."""
+
+    holes: np.ndarray  # (Nh, 7) float64
+    grid: np.ndarray  # (ny, nx, 4) int32 hole indices, -1 empty
+    grid_origin_mm: np.ndarray  # (2,)
+    grid_cell_mm: float
+    texture: np.ndarray  # (n, n) float32 albedo factors (mean ~1), periodic
+    texel_mm: float
+    params: np.ndarray  # appearance scalars, see _pack_params
+    lights_cam_mm: np.ndarray  # (Nl, 3) light positions in the camera frame
+
+
+def make_texture(app: Appearance, rng: np.random.Generator) -> np.ndarray:
+    """Periodic albedo-factor texture tile (exp of a log-albedo field): Gaussian-filtered noise plus sparse scratches.
+
+    The tile is band-limited in the Fourier domain (Gaussian spectrum of correlation length
+    ``texture_scale_mm``), scaled to ``texture_log_std``, then scratches (thin lines, 0.1-0.2 mm wide) are
+    added. A final blur of 0.05 mm keeps it smooth at the pixel footprint (~0.1 mm at 90 mm).
+    """
+    n = app.texture_size_texels
+    if n & (n - 1):
+        raise ValueError(f"texture_size_texels must be a power of two, got {n}")
+    texel = app.texture_texel_mm
+    white = rng.standard_normal((n, n))
+    f = np.fft.fftfreq(n, d=texel)
+    fx, fy = np.meshgrid(f, f)
+    spec = np.exp(-2 * (np.pi * app.texture_scale_mm) ** 2 * (fx**2 + fy**2) / 4)
+    field = np.real(np.fft.ifft2(np.fft.fft2(white) * spec))
+    field *= app.texture_log_std / max(field.std(), 1e-12)
+    area_cm2 = (n * texel / 10.0) ** 2
+    n_scratch = rng.poisson(app.scratch_density_per_cm2 * area_cm2)
+    for _ in range(n_scratch):
+        x0, y0 = rng.uniform(0, n * texel, 2)
+        ang = rng.uniform(0, np.pi)
+        length = rng.uniform(1.0, 8.0)
+        width = rng.uniform(0.1, 0.2)
+        sign = rng.choice((-1.0, 1.0))
+        # only the texels near the segment; indices wrap so the tile stays periodic
+        half = int(np.ceil((length / 2 + 3 * width) / texel))
+        i0, j0 = int(x0 / texel), int(y0 / texel)
+        jj, ii = np.mgrid[j0 - half : j0 + half + 1, i0 - half : i0 + half + 1]
+        dxp = ii * texel - x0
+        dyp = jj * texel - y0
+        c, s = np.cos(ang), np.sin(ang)
+        along = dxp * c + dyp * s
+        across = -dxp * s + dyp * c
+        mask = (np.abs(along) < length / 2) & (np.abs(across) < 3 * width)
+        bump = sign * app.scratch_log_contrast * np.exp(-0.5 * (across / (width / 2)) ** 2) * mask
+        np.add.at(field, (jj % n, ii % n), bump)
+    blur = np.exp(-2 * (np.pi * 0.05) ** 2 * (fx**2 + fy**2))
+    field = np.real(np.fft.ifft2(np.fft.fft2(field) * blur))
+    return np.exp(field).astype(np.float32)  # linear albedo factor: no exp() in the render loop
+
+
+def build_scene(true_holes: list[TrueHole], app: Appearance, rng: np.random.Generator) -> SceneArrays:
+    """Pack the true holes, a texture tile and the appearance into :class:`SceneArrays`."""
+    holes = np.zeros((len(true_holes), N_HOLE_COLS))
+    for i, th in enumerate(true_holes):
+        cs = th.outer_radius_mm > th.inner_radius_mm
+        holes[i] = (
+            th.x_mm,
+            th.y_mm,
+            th.outer_radius_mm,
+            th.inner_radius_mm,
+            th.depth_mm if cs else 0.0,
+            math.tan(math.radians(th.angle_deg) / 2),
+            1.0 if cs else 0.0,
+        )
+    if len(holes):
+        r_max = holes[:, H_R].max()
+        cell = max(4.0 * r_max, 4.0)
+        lo = holes[:, :2].min(axis=0) - cell
+        hi = holes[:, :2].max(axis=0) + cell
+    else:
+        cell, lo, hi = 10.0, np.zeros(2), np.full(2, 10.0)
+    nx, ny = (np.ceil((hi - lo) / cell).astype(int) + 1).tolist()
+    grid = np.full((ny, nx, GRID_SLOTS), -1, dtype=np.int32)
+    for i, (hx, hy, big_r) in enumerate(holes[:, [H_X, H_Y, H_R]]):
+        reach = big_r + 1.0  # anti-aliasing margin
+        for gy in range(int((hy - reach - lo[1]) // cell), int((hy + reach - lo[1]) // cell) + 1):
+            for gx in range(int((hx - reach - lo[0]) // cell), int((hx + reach - lo[0]) // cell) + 1):
+                slots = grid[gy, gx]
+                free = np.flatnonzero(slots < 0)
+                if not free.size:
+                    raise ValueError(f"more than {GRID_SLOTS} holes overlap one scene cell near ({hx}, {hy}) mm")
+                slots[free[0]] = i
+    return SceneArrays(
+        holes=holes,
+        grid=grid,
+        grid_origin_mm=lo.astype(float),
+        grid_cell_mm=float(cell),
+        texture=make_texture(app, rng),
+        texel_mm=app.texture_texel_mm,
+        params=_pack_params(app),
+        lights_cam_mm=np.asarray(app.light_offsets_mm, dtype=float).reshape(-1, 3),
+    )
+
+
+def _pack_params(app: Appearance) -> np.ndarray:
+    return np.array(
+        [
+            app.surface_albedo,
+            app.cone_albedo,
+            app.cone_specular,
+            app.cone_shininess,
+            app.hole_albedo,
+            app.ambient,
+            math.sqrt(1.0 / 12.0 + app.psf_sigma_px**2),
+        ]
+    )
+
+
+P_SURF, P_CONE, P_SPEC, P_SHINE, P_HOLE, P_AMB, P_FOOT = range(7)
+
+
+@numba.njit(cache=True, inline="always")
+def _coverage(d_px: float, sigma_px: float) -> float:
+    return 0.5 * (1.0 + math.erf(d_px / (1.4142135623730951 * sigma_px)))
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _texture(tex: np.ndarray, texel_mm: float, x_mm: float, y_mm: float) -> float:
+    # the tile side is a power of two, so wrapping is a bit mask (integer modulo is slow here)
+    mask = tex.shape[0] - 1
+    u = x_mm / texel_mm
+    v = y_mm / texel_mm
+    fi = math.floor(u)
+    fj = math.floor(v)
+    fu = u - fi
+    fv = v - fj
+    i0 = int(fi) & mask
+    j0 = int(fj) & mask
+    i1 = (i0 + 1) & mask
+    j1 = (j0 + 1) & mask
+    return (
+        (1 - fu) * (1 - fv) * tex[j0, i0]
+        + fu * (1 - fv) * tex[j0, i1]
+        + (1 - fu) * fv * tex[j1, i0]
+        + fu * fv * tex[j1, i1]
+    )
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _shade(px, py, pz, nx, ny, nz, cx, cy, cz, lights_w, kl, albedo, spec, shine, ref_dist2):
+    """Lambert + Blinn-Phong radiance at point p with normal n seen from camera c.
+
+    ``lights_w[kl]`` holds the light positions; indexing the 3-D array here (not passing a slice) keeps
+    reference counting out of the per-sample loop.
+    """
+    vx, vy, vz = cx - px, cy - py, cz - pz
+    vn = math.sqrt(vx * vx + vy * vy + vz * vz)
+    vx, vy, vz = vx / vn, vy / vn, vz / vn
+    total = 0.0
+    for li in range(lights_w.shape[1]):
+        lx = lights_w[kl, li, 0] - px
+        ly = lights_w[kl, li, 1] - py
+        lz = lights_w[kl, li, 2] - pz
+        d2 = lx * lx + ly * ly + lz * lz
+        ln = math.sqrt(d2)
+        lx, ly, lz = lx / ln, ly / ln, lz / ln
+        ndl = nx * lx + ny * ly + nz * lz
+        if ndl <= 0.0:
+            continue
+        val = albedo * ndl
+        if spec > 0.0:
+            hx, hy, hz = lx + vx, ly + vy, lz + vz
+            hn = math.sqrt(hx * hx + hy * hy + hz * hz)
+            ndh = (nx * hx + ny * hy + nz * hz) / hn
+            if ndh > 0.0:
+                val += spec * ndh**shine
+        total += val * ref_dist2 / d2
+    return total
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def radiance(cx, cy, cz, dx, dy, dz, lights_w, kl, focal_px, holes, grid, grid_origin, grid_cell, tex, texel_mm,
+             params):
+    """Linear radiance along the ray c + s d (panel frame, mm). Returns 0 for rays that miss the panel."""
+    if dz >= 0.0:
+        return 0.0
+    s0 = -cz / dz
+    p0x = cx + s0 * dx
+    p0y = cy + s0 * dy
+    ref_dist2 = cz * cz  # irradiance normalised to 1 at the camera's own standoff
+    foot = params[P_FOOT]
+    surf = params[P_SURF] * _texture(tex, texel_mm, p0x, p0y)
+    l_surf = _shade(p0x, p0y, 0.0, 0.0, 0.0, 1.0, cx, cy, cz, lights_w, kl, surf, 0.0, 1.0, ref_dist2)
+    l_surf += params[P_AMB] * surf
+    # nearest hole candidate from the grid
+    gx = int(math.floor((p0x - grid_origin[0]) / grid_cell))
+    gy = int(math.floor((p0y - grid_origin[1]) / grid_cell))
+    if gx < 0 or gy < 0 or gx >= grid.shape[1] or gy >= grid.shape[0]:
+        return l_surf
+    best = -1
+    best_rho = 0.0
+    for slot in range(grid.shape[2]):
+        hi = grid[gy, gx, slot]
+        if hi < 0:
+            break
+        rho = math.hypot(p0x - holes[hi, 0], p0y - holes[hi, 1])
+        if rho - holes[hi, 2] < 3.0 * foot * cz / focal_px and (best < 0 or rho - holes[hi, 2] < best_rho):
+            best = hi
+            best_rho = rho - holes[hi, 2]
+    if best < 0:
+        return l_surf
+    hx = holes[best, 0]
+    hy = holes[best, 1]
+    big_r = holes[best, 2]
+    r_in = holes[best, 3]
+    depth = holes[best, 4]
+    tan_h = holes[best, 5]
+    # coverage of the surface by the pixel footprint, measured on the surface plane
+    w_surf = _coverage(best_rho * focal_px / cz, foot)
+    l_hole = params[P_HOLE] * (1.0 + params[P_AMB])
+    if holes[best, 6] < 0.5:  # plain hole: surface or dark bore
+        return w_surf * l_surf + (1.0 - w_surf) * l_hole
+    # where the ray crosses the bottom of the cone (Z = -depth)
+    s_b = (-depth - cz) / dz
+    pbx = cx + s_b * dx - hx
+    pby = cy + s_b * dy - hy
+    rho_b = math.hypot(pbx, pby)
+    w_cone = _coverage((rho_b - r_in) * focal_px / (cz + depth), foot)
+    # cone wall hit: |q_xy + s d_xy| = R + (q_z + s d_z) tan_h, q = c - h
+    qx = cx - hx
+    qy = cy - hy
+    a = dx * dx + dy * dy - tan_h * tan_h * dz * dz
+    k0 = big_r + cz * tan_h
+    b = 2.0 * (qx * dx + qy * dy) - 2.0 * tan_h * dz * k0
+    c = qx * qx + qy * qy - k0 * k0
+    s_hit = s_b
+    disc = b * b - 4.0 * a * c
+    if disc >= 0.0 and a != 0.0:
+        sq = math.sqrt(disc)
+        for s_try in ((-b - sq) / (2.0 * a), (-b + sq) / (2.0 * a)):
+            z_try = cz + s_try * dz
+            if -depth <= z_try <= 0.0 and s_try >= s0 - 1e-9 and s_try < s_hit:
+                s_hit = s_try
+    qx_hit = cx + s_hit * dx
+    qy_hit = cy + s_hit * dy
+    qz_hit = cz + s_hit * dz
+    rx = qx_hit - hx
+    ry = qy_hit - hy
+    rn = math.hypot(rx, ry)
+    if rn > 0.0:
+        rx, ry = rx / rn, ry / rn
+    nn = math.sqrt(1.0 + tan_h * tan_h)
+    # cone wall normal facing into the cavity: (-r_hat, tan(phi/2)) normalised
+    # finer, weaker texture on the cutter-finished wall
+    cone_alb = params[P_CONE] * (0.7 + 0.3 * _texture(tex, texel_mm, qx_hit * 3.0, qy_hit * 3.0))
+    l_cone = _shade(
+        qx_hit, qy_hit, qz_hit, -rx / nn, -ry / nn, tan_h / nn, cx, cy, cz, lights_w, kl,
+        cone_alb, params[P_SPEC], params[P_SHINE], ref_dist2,
+    )
+    l_cone += params[P_AMB] * cone_alb
+    l_inside = w_cone * l_cone + (1.0 - w_cone) * l_hole
+    return w_surf * l_surf + (1.0 - w_surf) * l_inside
+
+
+@numba.njit(cache=True, parallel=True)
+def render_frame(position_mm, rmat, rays_cam, focal_px, holes, grid, grid_origin, grid_cell, tex, texel_mm,
+                 params, lights_cam):
+    """Radiance image (rows, cols) for one camera pose; rays_cam (rows, cols, 3) in the camera frame."""
+    rows, cols = rays_cam.shape[0], rays_cam.shape[1]
+    out = np.empty((rows, cols), dtype=np.float64)
+    lights_w = np.empty((1, lights_cam.shape[0], 3))
+    for li in range(lights_cam.shape[0]):
+        for a in range(3):
+            lights_w[0, li, a] = position_mm[a] + (
+                rmat[a, 0] * lights_cam[li, 0] + rmat[a, 1] * lights_cam[li, 1] + rmat[a, 2] * lights_cam[li, 2]
+            )
+    for i in numba.prange(rows):
+        for j in range(cols):
+            rx, ry, rz = rays_cam[i, j, 0], rays_cam[i, j, 1], rays_cam[i, j, 2]
+            dx = rmat[0, 0] * rx + rmat[0, 1] * ry + rmat[0, 2] * rz
+            dy = rmat[1, 0] * rx + rmat[1, 1] * ry + rmat[1, 2] * rz
+            dz = rmat[2, 0] * rx + rmat[2, 1] * ry + rmat[2, 2] * rz
+            out[i, j] = radiance(position_mm[0], position_mm[1], position_mm[2], dx, dy, dz, lights_w, 0, focal_px,
+                                 holes, grid, grid_origin, grid_cell, tex, texel_mm, params)
+    return out
+
+
+def render_image(scene: SceneArrays, position_mm: np.ndarray, rmat: np.ndarray, rays_cam: np.ndarray,
+                 focal_px: float) -> np.ndarray:
+    """Radiance image for one pose (convenience wrapper over the compiled :func:`render_frame`)."""
+    return render_frame(
+        np.asarray(position_mm, float), np.asarray(rmat, float), rays_cam, focal_px, scene.holes, scene.grid,
+        scene.grid_origin_mm, scene.grid_cell_mm, scene.texture, scene.texel_mm, scene.params,
+        scene.lights_cam_mm,
+    )

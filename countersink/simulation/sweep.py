@@ -1,0 +1,308 @@
+"""Simulate a sweep: events from a trajectory over a workpiece, with ground truth kept apart.
+
+The simulation renders the pixels of a region of interest (by default a band of rows around the hole
+line, wide enough for the largest hole, the drift and a margin; ``full_frame=True`` renders all rows)
+at time samples spaced so that the image moves at most ``max_step_px`` between samples, runs the DVS model
+on every pixel, and adds sensor noise over the whole sensor. Everything is seeded: the same
+configuration and seed give the same events, bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from countersink.camera import CameraIntrinsics, default_camera
+from countersink.events import EVENT_DTYPE
+from countersink.metadata import RecordingMetadata, SweepInfo
+from countersink.simulation.dvs import DvsParameters, events_kernel, noise_events
+from countersink.simulation.scene import Appearance, SceneArrays, build_scene
+from countersink.simulation.trajectory import Trajectory, linear_sweep
+from countersink.workpiece import ManufacturingScatter, TrueHole, Workpiece, draw_true_holes
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """What to simulate.
+
+    Attributes
+    ----------
+    workpiece : Workpiece
+    speed_m_s : float
+        Nominal sweep speed along the hole line.
+    standoff_mm : float
+        Camera height above the panel (the paper: 90 mm).
+    camera : CameraIntrinsics
+    dvs : DvsParameters
+    appearance : Appearance
+    scatter : ManufacturingScatter or None
+        Manufacturing scatter of the true dimensions; None keeps them exactly nominal.
+    x_start_mm, length_mm : float or None
+        Sweep start and length along X; default: the whole panel (1.5 m in 3 s at 0.5 m/s, as the paper).
+    line_y_mm : float or None
+        Y of the sweep line; default: the mean Y of the holes.
+    speed_ripple, lateral_drift_mm : float
+        Robot tracking error (see :func:`~countersink.simulation.trajectory.linear_sweep`).
+    full_frame : bool
+        Render every row instead of the band around the hole line.
+    roi_margin_px : int
+        Extra rows above and below the band.
+    max_step_px : float
+        Largest image motion between two render samples.
+    chunk_samples : int
+        Render samples per kernel call (memory vs. overhead).
+    seed : int
+    """
+
+    workpiece: Workpiece
+    speed_m_s: float = 0.5
+    standoff_mm: float = 90.0
+    camera: CameraIntrinsics = field(default_factory=default_camera)
+    dvs: DvsParameters = field(default_factory=DvsParameters)
+    appearance: Appearance = field(default_factory=Appearance)
+    scatter: ManufacturingScatter | None = field(default_factory=ManufacturingScatter)
+    x_start_mm: float | None = None
+    length_mm: float | None = None
+    line_y_mm: float | None = None
+    speed_ripple: float = 0.0
+    lateral_drift_mm: float = 0.0
+    full_frame: bool = False
+    roi_margin_px: int = 6
+    max_step_px: float = 0.5
+    chunk_samples: int = 256
+    seed: int = 0
+
+
+@dataclass
+class SweepResult:
+    """Events (time-sorted, :data:`~countersink.events.EVENT_DTYPE`), metadata, and the ground truth."""
+
+    events: np.ndarray
+    metadata: RecordingMetadata
+    ground_truth: dict
+    trajectory: Trajectory
+    true_holes: list[TrueHole]
+    roi_rows: tuple[int, int]
+    n_render_samples: int
+
+
+def sweep_trajectory(config: SweepConfig, rng: np.random.Generator) -> Trajectory:
+    """The linear sweep a configuration describes."""
+    wp = config.workpiece
+    x0 = 0.0 if config.x_start_mm is None else config.x_start_mm
+    length = wp.length_mm if config.length_mm is None else config.length_mm
+    y = config.line_y_mm if config.line_y_mm is not None else float(np.mean([h.y_mm for h in wp.holes]))
+    return linear_sweep(
+        (x0, y), length, config.speed_m_s, standoff_mm=config.standoff_mm,
+        speed_ripple=config.speed_ripple, lateral_drift_mm=config.lateral_drift_mm, rng=rng,
+    )
+
+
+def _roi_rows(config: SweepConfig, trajectory: Trajectory, true_holes: list[TrueHole]) -> tuple[int, int]:
+    cam = config.camera
+    if config.full_frame or not true_holes:
+        return 0, cam.height_px
+    z_min = float(trajectory.position_mm[:, 2].min())
+    f_over_z = cam.fy_px / z_min
+    ys = np.array([h.y_mm for h in true_holes])
+    r_max = max(h.outer_radius_mm for h in true_holes)
+    cam_y = trajectory.position_mm[:, 1]
+    # camera y axis is -Y of the panel: row = cy - (Y - Y_cam) F / Z
+    v_lo = cam.cy_px - (ys.max() + r_max - cam_y.min()) * f_over_z
+    v_hi = cam.cy_px - (ys.min() - r_max - cam_y.max()) * f_over_z
+    r0 = max(int(math.floor(v_lo)) - config.roi_margin_px, 0)
+    r1 = min(int(math.ceil(v_hi)) + config.roi_margin_px + 1, cam.height_px)
+    return r0, r1
+
+
+def _sample_times_s(config: SweepConfig, trajectory: Trajectory) -> np.ndarray:
+    t = trajectory.t_us.astype(float) * 1e-6
+    pos = trajectory.position_mm
+    v = np.linalg.norm(np.diff(pos, axis=0), axis=1) / np.diff(t)  # mm/s
+    img_speed = float(v.max()) * config.camera.focal_px / float(pos[:, 2].min())  # px/s
+    dt = 1e-3 if img_speed <= 0 else min(config.max_step_px / img_speed, 1e-3)
+    n = int(math.ceil((t[-1] - t[0]) / dt)) + 1
+    return t[0] + np.arange(n) * dt
+
+
+def simulate_sweep(
+    config: SweepConfig, trajectory: Trajectory | None = None, *, progress: bool = False
+) -> SweepResult:
+    """Simulate the events of one sweep and its ground truth.
+
+    Parameters
+    ----------
+    config : SweepConfig
+    trajectory : Trajectory, optional
+        Camera poses to follow instead of the configuration's linear sweep (e.g. from robot kinematics).
+    progress : bool
+        Show a tqdm progress bar.
+    """
+    rng = np.random.default_rng(config.seed)
+    rng_parts, rng_traj, rng_scene, rng_pix, rng_noise, rng_jit = rng.spawn(6)
+    true_holes = draw_true_holes(config.workpiece, rng_parts if config.scatter else None, config.scatter)
+    traj = trajectory if trajectory is not None else sweep_trajectory(config, rng_traj)
+    scene = build_scene(true_holes, config.appearance, rng_scene)
+    cam = config.camera
+    r0, r1 = _roi_rows(config, traj, true_holes)
+    rows, cols = r1 - r0, cam.width_px
+    vv, uu = np.mgrid[r0:r1, 0:cols]
+    rays = np.ascontiguousarray(cam.pixel_rays(uu, vv).reshape(rows, cols, 3))
+
+    p = config.dvs
+    thr_on = np.maximum(rng_pix.normal(p.theta_on, p.theta_sigma, (rows, cols)), 0.01)
+    thr_off = np.maximum(rng_pix.normal(p.theta_off, p.theta_sigma, (rows, cols)), 0.01)
+    state = {
+        "ref": np.zeros((rows, cols)),
+        "lp": np.zeros((rows, cols)),
+        "lp_prev_t": np.zeros((rows, cols)),
+        "blocked": np.full((rows, cols), -1.0),
+        "started": np.zeros((rows, cols), dtype=np.bool_),
+    }
+    times = _sample_times_s(config, traj)
+    chunks = range(0, len(times), config.chunk_samples)
+    if progress:
+        from tqdm import tqdm
+
+        chunks = tqdm(chunks, unit="chunk", desc=f"simulate {config.workpiece.workpiece_id}")
+    cap = 256
+    parts: list[tuple[np.ndarray, ...]] = []
+    for k0 in chunks:
+        t_chunk = times[k0 : k0 + config.chunk_samples]
+        pos, rmats = traj.poses_at(t_chunk * 1e6)
+        while True:
+            saved = {k: v.copy() for k, v in state.items()}
+            out_t = np.empty((rows, cap))
+            out_x = np.empty((rows, cap), dtype=np.uint16)
+            out_y = np.empty((rows, cap), dtype=np.uint16)
+            out_p = np.empty((rows, cap), dtype=np.int8)
+            out_n = np.zeros(rows, dtype=np.int64)
+            _run_kernel(t_chunk, pos, rmats, rays, r0, cam, scene, thr_on, thr_off, state, p, cap,
+                        out_t, out_x, out_y, out_p, out_n)
+            if out_n.max(initial=0) <= cap:
+                break
+            state = saved  # buffer too small for this chunk: redo it with room to spare
+            cap = int(out_n.max() * 1.5) + 16
+        valid = np.arange(cap)[None, :] < out_n[:, None]
+        parts.append((out_t[valid], out_x[valid], out_y[valid], out_p[valid]))
+
+    nt, nx, ny, npol = noise_events(p, cam.width_px, cam.height_px, times[0], times[-1], rng_noise)
+    t_all = np.concatenate([q[0] for q in parts] + [nt])
+    events = np.empty(len(t_all), dtype=EVENT_DTYPE)
+    jitter = rng_jit.normal(0.0, p.jitter_s, len(t_all)) if p.jitter_s > 0 else 0.0
+    events["t"] = np.floor((t_all + p.latency_s + jitter) * 1e6).astype(np.int64)
+    events["x"] = np.concatenate([q[1] for q in parts] + [nx.astype(np.uint16)])
+    events["y"] = np.concatenate([q[2] for q in parts] + [ny.astype(np.uint16)])
+    events["p"] = np.concatenate([q[3] for q in parts] + [npol])
+    events = events[np.argsort(events["t"], kind="stable")]
+
+    v_cam = traj.velocity_camera_m_s(np.array([traj.t_us[len(traj.t_us) // 2]]))[0]
+    metadata = RecordingMetadata(
+        width_px=cam.width_px,
+        height_px=cam.height_px,
+        camera=cam,
+        sweep=SweepInfo(tuple(float(c) for c in v_cam), config.standoff_mm),  # type: ignore[arg-type]
+        sensor="countersink simulator (DVXplorer model)",
+        extra={
+            "workpiece_id": config.workpiece.workpiece_id,
+            "seed": config.seed,
+            "speed_m_s": config.speed_m_s,
+            "roi_rows": [r0, r1],
+            "dvs": asdict(p),
+        },
+    )
+    gt = ground_truth(true_holes, traj, cam, config)
+    return SweepResult(events, metadata, gt, traj, true_holes, (r0, r1), len(times))
+
+
+def _run_kernel(t_chunk, pos, rmats, rays, r0, cam, scene: SceneArrays, thr_on, thr_off, state, p, cap,
+                out_t, out_x, out_y, out_p, out_n) -> None:
+    events_kernel(
+        t_chunk, pos, rmats, rays, r0, cam.focal_px,
+        scene.holes, scene.grid, scene.grid_origin_mm, scene.grid_cell_mm, scene.texture, scene.texel_mm,
+        scene.params, scene.lights_cam_mm,
+        thr_on, thr_off, state["ref"], state["lp"], state["lp_prev_t"], state["blocked"], state["started"],
+        p.dark_level, p.cutoff_hz, p.refractory_s, p.leak_rate_hz,
+        cap, out_t, out_x, out_y, out_p, out_n,
+    )
+
+
+def project_panel_points(traj: Trajectory, cam: CameraIntrinsics, t_us: np.ndarray, points_mm: np.ndarray):
+    """Pixel coordinates (len(t), len(points), 2) and depths (mm) of panel points seen at times t_us."""
+    pos, rmat = traj.poses_at(t_us)
+    rel = points_mm[None, :, :] - pos[:, None, :]
+    cam_pts = np.einsum("tji,tpj->tpi", rmat, rel)  # R^T (p - c)
+    uv = cam.project(cam_pts.reshape(-1, 3)).reshape(len(t_us), len(points_mm), 2)
+    return uv, cam_pts[..., 2]
+
+
+def ground_truth(true_holes: list[TrueHole], traj: Trajectory, cam: CameraIntrinsics, config: SweepConfig) -> dict:
+    """Per hole: ID, true radii (mm and px), centre (px) when nearest the principal point, depth, windows.
+
+    Pixel radii are those of the two edges seen along the optical axis: R at the surface depth Z,
+    r at Z + Z' (the inner edge is deeper, so it looks smaller than r F / Z).
+    """
+    t_grid = np.arange(traj.t_us[0], traj.t_us[-1] + 1, 100, dtype=np.int64)
+    centres = np.array([[h.x_mm, h.y_mm, 0.0] for h in true_holes]).reshape(-1, 3)
+    uv, depth = project_panel_points(traj, cam, t_grid, centres)
+    pp = np.array([cam.cx_px, cam.cy_px])
+    holes = []
+    for i, th in enumerate(true_holes):
+        d = np.linalg.norm(uv[:, i, :] - pp, axis=1)
+        k = int(np.argmin(d))
+        lo, hi = t_grid[max(k - 1, 0)], t_grid[min(k + 1, len(t_grid) - 1)]
+        t_fine = np.arange(lo, hi + 1, 1, dtype=np.int64)
+        uvf, zf = project_panel_points(traj, cam, t_fine, centres[i : i + 1])
+        kf = int(np.argmin(np.linalg.norm(uvf[:, 0, :] - pp, axis=1)))
+        z_mm = float(zf[kf, 0])
+        big_r_px = th.outer_radius_mm * cam.focal_px / z_mm
+        r_px = th.inner_radius_mm * cam.focal_px / (z_mm + th.depth_mm)
+        inside = (
+            (uv[:, i, 0] - big_r_px >= 0) & (uv[:, i, 0] + big_r_px <= cam.width_px - 1)
+            & (uv[:, i, 1] - big_r_px >= 0) & (uv[:, i, 1] + big_r_px <= cam.height_px - 1)
+        )
+        covers_pp = d <= big_r_px
+        holes.append({
+            "hole_id": th.hole.hole_id,
+            "countersunk": th.hole.is_countersunk,
+            "x_mm": th.x_mm,
+            "y_mm": th.y_mm,
+            "inner_radius_mm": th.inner_radius_mm,
+            "outer_radius_mm": th.outer_radius_mm,
+            "angle_deg": th.angle_deg,
+            "depth_mm": th.depth_mm,
+            "nominal_depth_mm": th.hole.depth_mm,
+            "inner_radius_px": r_px,
+            "outer_radius_px": big_r_px,
+            "t_center_us": int(t_fine[kf]),
+            "center_px": [float(uvf[kf, 0, 0]), float(uvf[kf, 0, 1])],
+            "standoff_at_center_mm": z_mm,
+            "t_in_view_us": _window(t_grid, inside, k),
+            "t_covers_principal_point_us": _window(t_grid, covers_pp, k),
+        })
+    order = sorted(range(len(holes)), key=lambda j: holes[j]["t_center_us"])
+    for n, j in enumerate(order):
+        holes[j]["sweep_order"] = n
+    return {
+        "workpiece_id": config.workpiece.workpiece_id,
+        "seed": config.seed,
+        "speed_m_s": config.speed_m_s,
+        "standoff_mm": config.standoff_mm,
+        "camera": cam.to_dict(),
+        "holes": [holes[j] for j in order],
+    }
+
+
+def _window(t_grid: np.ndarray, mask: np.ndarray, k: int) -> list[int] | None:
+    """The contiguous run of ``mask`` around index k, as [t_first, t_last] (None if mask[k] is False)."""
+    if not mask[k]:
+        return None
+    lo = k
+    while lo > 0 and mask[lo - 1]:
+        lo -= 1
+    hi = k
+    while hi < len(mask) - 1 and mask[hi + 1]:
+        hi += 1
+    return [int(t_grid[lo]), int(t_grid[hi])]

@@ -1,0 +1,267 @@
+"""Workpieces as data: a flat panel with countersunk holes (the "CAD" the simulator and the QA report read).
+
+A workpiece file (YAML or JSON) looks like::
+
+    workpiece_id: A
+    description: ...
+    panel: {length_mm: 1500, width_mm: 100, thickness_mm: 3.0}
+    holes:
+      - {hole_id: A-G01-P, x_mm: 25.0, y_mm: 50.0, through_diameter_mm: 4.8}          # plain pilot hole
+      - {hole_id: A-G01-L, x_mm: 16.25, y_mm: 50.0, through_diameter_mm: 3.3,
+         countersink_outer_diameter_mm: 5.207, countersink_angle_deg: 100, depth_tolerance_mm: 0.05}
+
+Panel frame: origin at a panel corner, X along the panel length (the hole line), Y across, Z out of the
+surface (towards the camera). A hole without ``countersink_outer_diameter_mm`` is a plain through hole.
+The nominal countersink depth follows from the geometry: ``(D - d) / 2 / tan(phi / 2)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from countersink.camera import ConfigError, load_mapping
+
+SUPPORTED_ANGLES_DEG = (82.0, 90.0, 100.0, 120.0)
+
+
+@dataclass(frozen=True)
+class Hole:
+    """One hole of the CAD, dimensions in mm and degrees."""
+
+    hole_id: str
+    x_mm: float
+    y_mm: float
+    through_diameter_mm: float
+    countersink_outer_diameter_mm: float | None = None
+    countersink_angle_deg: float = 100.0
+    depth_tolerance_mm: float = 0.05
+
+    @property
+    def is_countersunk(self) -> bool:
+        return self.countersink_outer_diameter_mm is not None
+
+    @property
+    def inner_radius_mm(self) -> float:
+        """r: radius of the through hole, where the cone ends (at depth Z' below the surface)."""
+        return 0.5 * self.through_diameter_mm
+
+    @property
+    def outer_radius_mm(self) -> float:
+        """R: radius of the countersink at the panel surface (r for a plain hole)."""
+        d = self.countersink_outer_diameter_mm
+        return 0.5 * (d if d is not None else self.through_diameter_mm)
+
+    @property
+    def depth_mm(self) -> float:
+        """Countersink depth Z' = (R - r) / tan(phi/2); 0 for a plain hole."""
+        if not self.is_countersunk:
+            return 0.0
+        return (self.outer_radius_mm - self.inner_radius_mm) / math.tan(math.radians(self.countersink_angle_deg) / 2)
+
+    def validate(self, where: str) -> None:
+        if not self.through_diameter_mm > 0:
+            raise ConfigError(f"{where}: through_diameter_mm must be positive, got {self.through_diameter_mm}")
+        if self.is_countersunk:
+            if not self.countersink_outer_diameter_mm > self.through_diameter_mm:  # type: ignore[operator]
+                raise ConfigError(
+                    f"{where}: countersink_outer_diameter_mm ({self.countersink_outer_diameter_mm}) must exceed "
+                    f"through_diameter_mm ({self.through_diameter_mm})"
+                )
+            if not 30.0 <= self.countersink_angle_deg <= 150.0:
+                raise ConfigError(
+                    f"{where}: countersink_angle_deg {self.countersink_angle_deg} outside 30..150 "
+                    f"(usual: {', '.join(str(int(a)) for a in SUPPORTED_ANGLES_DEG)})"
+                )
+        if not self.depth_tolerance_mm > 0:
+            raise ConfigError(f"{where}: depth_tolerance_mm must be positive")
+
+
+@dataclass(frozen=True)
+class Workpiece:
+    """A panel with holes."""
+
+    workpiece_id: str
+    holes: tuple[Hole, ...]
+    length_mm: float = 1500.0
+    width_mm: float = 100.0
+    thickness_mm: float = 3.0
+    description: str = ""
+
+    @property
+    def countersinks(self) -> tuple[Hole, ...]:
+        return tuple(h for h in self.holes if h.is_countersunk)
+
+    def to_dict(self) -> dict:
+        return {
+            "workpiece_id": self.workpiece_id,
+            "description": self.description,
+            "panel": {"length_mm": self.length_mm, "width_mm": self.width_mm, "thickness_mm": self.thickness_mm},
+            "holes": [{k: v for k, v in asdict(h).items() if v is not None} for h in self.holes],
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "workpiece") -> Workpiece:
+        try:
+            panel = d.get("panel", {})
+            holes = []
+            for i, hd in enumerate(d["holes"]):
+                hw = f"{where}: holes[{i}]"
+                try:
+                    hole = Hole(
+                        hole_id=str(hd["hole_id"]),
+                        x_mm=float(hd["x_mm"]),
+                        y_mm=float(hd["y_mm"]),
+                        through_diameter_mm=float(hd["through_diameter_mm"]),
+                        countersink_outer_diameter_mm=(
+                            float(hd["countersink_outer_diameter_mm"])
+                            if hd.get("countersink_outer_diameter_mm") is not None
+                            else None
+                        ),
+                        countersink_angle_deg=float(hd.get("countersink_angle_deg", 100.0)),
+                        depth_tolerance_mm=float(hd.get("depth_tolerance_mm", 0.05)),
+                    )
+                except KeyError as exc:
+                    raise ConfigError(f"{hw}: missing key {exc.args[0]!r}") from None
+                except (TypeError, ValueError) as exc:
+                    raise ConfigError(f"{hw}: {exc}") from None
+                hole.validate(hw)
+                holes.append(hole)
+            ids = [h.hole_id for h in holes]
+            dup = {i for i in ids if ids.count(i) > 1}
+            if dup:
+                raise ConfigError(f"{where}: duplicate hole_id {sorted(dup)}")
+            return cls(
+                workpiece_id=str(d["workpiece_id"]),
+                holes=tuple(holes),
+                length_mm=float(panel.get("length_mm", 1500.0)),
+                width_mm=float(panel.get("width_mm", 100.0)),
+                thickness_mm=float(panel.get("thickness_mm", 3.0)),
+                description=str(d.get("description", "")),
+            )
+        except KeyError as exc:
+            raise ConfigError(f"{where}: missing key {exc.args[0]!r}") from None
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(yaml.safe_dump(self.to_dict(), sort_keys=False, width=120))
+
+
+def load_workpiece(path_or_name: str | Path) -> Workpiece:
+    """Load a workpiece file, or one of the shipped ones by name (``"A"``, ``"B"``, ``"C"``)."""
+    p = Path(path_or_name)
+    if not p.exists() and str(path_or_name).upper() in SHIPPED_WORKPIECES:
+        p = Path(__file__).parent / "data" / "workpieces" / f"workpiece_{str(path_or_name).upper()}.yaml"
+    return Workpiece.from_dict(load_mapping(p), where=str(p))
+
+
+# The paper gives nominal depths only (A ~0.8, B ~0.55, C ~0.46 mm, descending). The diameters below are
+# ordinary aerospace nut-plate choices picked to reach those depths with a 100 degree countersink:
+# rivet holes for 1/8" (#30 drill, 3.3 mm) and 3/32" (#40 drill, 2.5 mm) rivets, rivet spacing of
+# nut plates of the NAS1068 family (17.5 mm and 12.7 mm centre to centre).
+SHIPPED_WORKPIECES = {
+    "A": {"pilot_mm": 4.8, "rivet_mm": 3.3, "depth_mm": 0.80, "rivet_offset_mm": 8.75},
+    "B": {"pilot_mm": 4.2, "rivet_mm": 2.5, "depth_mm": 0.55, "rivet_offset_mm": 6.35},
+    "C": {"pilot_mm": 3.5, "rivet_mm": 2.5, "depth_mm": 0.46, "rivet_offset_mm": 6.35},
+}
+
+
+def nut_plate_line(
+    workpiece_id: str,
+    *,
+    pilot_mm: float,
+    rivet_mm: float,
+    depth_mm: float,
+    rivet_offset_mm: float,
+    n_groups: int = 30,
+    length_mm: float = 1500.0,
+    width_mm: float = 100.0,
+    angle_deg: float = 100.0,
+    depth_tolerance_mm: float = 0.05,
+) -> Workpiece:
+    """A panel with ``n_groups`` nut-plate groups in a line: a plain pilot hole with a countersunk rivet hole
+    on either side, along X. ``2 * n_groups`` countersinks in all."""
+    pitch = length_mm / n_groups
+    outer = rivet_mm + 2 * depth_mm * math.tan(math.radians(angle_deg) / 2)
+    holes = []
+    for g in range(n_groups):
+        xc = pitch * (g + 0.5)
+        y = width_mm / 2
+        tag = f"{workpiece_id}-G{g + 1:02d}"
+        for side, dx in (("L", -rivet_offset_mm), ("R", rivet_offset_mm)):
+            holes.append(Hole(f"{tag}-{side}", xc + dx, y, rivet_mm, round(outer, 4), angle_deg, depth_tolerance_mm))
+        holes.append(Hole(f"{tag}-P", xc, y, pilot_mm))
+    return Workpiece(
+        workpiece_id=workpiece_id,
+        holes=tuple(sorted(holes, key=lambda h: h.x_mm)),
+        length_mm=length_mm,
+        width_mm=width_mm,
+        description=(
+            f"{n_groups} nut-plate groups (pilot {pilot_mm} mm, rivet holes {rivet_mm} mm countersunk "
+            f"{angle_deg:g} deg to {depth_mm} mm nominal depth) on a {length_mm:g} mm panel"
+        ),
+    )
+
+
+@dataclass(frozen=True)
+class ManufacturingScatter:
+    """Standard deviations of the true dimensions around nominal (mm, degrees).
+
+    Defaults are typical of a microstop countersink cage on a drilling end-effector (depth repeatability of
+    a few hundredths of a mm) and of drilled hole size scatter; they are assumptions, not measured values.
+    """
+
+    through_diameter_mm: float = 0.01
+    depth_mm: float = 0.02
+    angle_deg: float = 0.25
+    position_mm: float = 0.05
+
+
+@dataclass(frozen=True)
+class TrueHole:
+    """The true (as-manufactured) dimensions of a hole: the simulator's ground truth."""
+
+    hole: Hole
+    x_mm: float
+    y_mm: float
+    inner_radius_mm: float
+    outer_radius_mm: float
+    angle_deg: float
+    depth_mm: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        if self.outer_radius_mm > self.inner_radius_mm:
+            depth = (self.outer_radius_mm - self.inner_radius_mm) / math.tan(math.radians(self.angle_deg) / 2)
+        else:
+            depth = 0.0
+        object.__setattr__(self, "depth_mm", depth)
+
+
+def draw_true_holes(
+    workpiece: Workpiece, rng: np.random.Generator | None, scatter: ManufacturingScatter | None = None
+) -> list[TrueHole]:
+    """Draw as-manufactured dimensions for every hole (``rng=None``: exactly nominal).
+
+    The drawn quantities are the ones a process sets: hole diameter, countersink depth (cutter stop) and
+    cutter angle; the outer radius follows, ``R = r + Z' tan(phi/2)``.
+    """
+    scatter = scatter or ManufacturingScatter()
+    out = []
+    for h in workpiece.holes:
+        if rng is None:
+            dx = dy = dd = dz = da = 0.0
+        else:
+            dx, dy = rng.normal(0.0, scatter.position_mm, 2)
+            dd, dz, da = rng.normal(0.0, 1.0, 3) * (scatter.through_diameter_mm, scatter.depth_mm, scatter.angle_deg)
+        r = 0.5 * (h.through_diameter_mm + dd)
+        if h.is_countersunk:
+            angle = h.countersink_angle_deg + da
+            depth = max(h.depth_mm + dz, 0.05)
+            big_r = r + depth * math.tan(math.radians(angle) / 2)
+        else:
+            angle, big_r = h.countersink_angle_deg, r
+        out.append(TrueHole(replace(h), h.x_mm + dx, h.y_mm + dy, r, big_r, angle))
+    return out
