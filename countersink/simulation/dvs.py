@@ -31,7 +31,7 @@ from countersink.simulation.scene import radiance
 
 @dataclass(frozen=True)
 class DvsParameters:
-    """Sensor parameters; defaults are v2e's defaults, latency and jitter IEBCS's.
+    """Sensor parameters; defaults are v2e's (but the photoreceptor bandwidth), latency and jitter IEBCS's.
 
     Attributes
     ----------
@@ -42,7 +42,11 @@ class DvsParameters:
     refractory_s : float
         v2e: 0.5 ms.
     cutoff_hz : float
-        Photoreceptor 3 dB bandwidth at full intensity; 0 disables the filter. v2e: 300 Hz.
+        Photoreceptor 3 dB bandwidth at full intensity (the lit panel), scaled down in proportion to the
+        intensity as in v2e; 0 disables the filter. Default 3 kHz: the bandwidth Lichtsteiner, Posch and
+        Delbruck (IEEE JSSC 2008) measured for the DVS pixel under bright (~1 klux) light, which a lit
+        inspection cell provides. v2e's default of 300 Hz (preset ``v2e``) describes a dim indoor scene;
+        at 0.5 m/s it delays edges by ~1 ms, ~5 px, far beyond what the paper's recordings show.
     leak_rate_hz : float
         v2e: 0.01 Hz.
     shot_noise_rate_hz : float
@@ -59,7 +63,7 @@ class DvsParameters:
     theta_off: float = 0.2
     theta_sigma: float = 0.03
     refractory_s: float = 0.5e-3
-    cutoff_hz: float = 300.0
+    cutoff_hz: float = 3000.0
     leak_rate_hz: float = 0.01
     shot_noise_rate_hz: float = 0.001
     latency_s: float = 200e-6
@@ -82,6 +86,7 @@ class DvsParameters:
 
 PRESETS = {
     "default": DvsParameters(),
+    "v2e": DvsParameters(cutoff_hz=300.0),
     "noisy": DvsParameters(theta_sigma=0.05, shot_noise_rate_hz=5.0, leak_rate_hz=0.1),
     "ideal": DvsParameters(theta_sigma=0.0, refractory_s=0.0, cutoff_hz=0.0, leak_rate_hz=0.0,
                            shot_noise_rate_hz=0.0, latency_s=0.0, jitter_s=0.0, hot_pixel_fraction=0.0),
@@ -89,7 +94,7 @@ PRESETS = {
 
 
 def preset(name: str, **overrides) -> DvsParameters:
-    """A named parameter set (``default``, ``noisy``, ``ideal``) with optional overrides."""
+    """A named parameter set (``default``, ``v2e``, ``noisy``, ``ideal``) with optional overrides."""
     try:
         base = PRESETS[name]
     except KeyError:

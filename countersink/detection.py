@@ -1,0 +1,400 @@
+"""Countersink detection on an image of warped events: opening -> SAE -> flat-kernel mean-shift -> L*.
+
+Pipeline (paper, "Event-Based Detection of Countersinks")
+----------------------------------------------------------
+1. Binarise the IWE (``|H| >= threshold``) and apply a morphological opening (OpenCV
+   :func:`cv2.erode` + :func:`cv2.dilate`, square structuring element) to remove isolated noise
+   pixels. The pixels that survive are the *surface of active events* (SAE), :func:`active_pixels`.
+2. Cluster the active pixels with mean-shift, flat kernel, bandwidth ``beta``
+   (:func:`cluster_meanshift_sklearn`, the reference, or :func:`cluster_meanshift_fast`, same
+   clusters, much faster). ``beta`` must exceed the outer radius of a hole (otherwise a ring breaks
+   into arcs) and stay below the gap between neighbouring holes (otherwise they merge).
+3. :func:`select_nearest_cluster` returns the cluster whose centroid is nearest the principal point,
+   the paper's :math:`\\mathbf L^*`.
+
+The opening kernel must be narrower than the edges: warped edges are 1-3 px wide, so the default
+2x2 element removes single pixels and 1-px specks while keeping rings; a 3x3 element would erase
+1-2 px wide rims.
+
+Point arrays are ``(N, 2)`` with columns ``(x_px, y_px)`` (column, row).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class MeanShiftResult:
+    """Output of both mean-shift implementations.
+
+    Attributes
+    ----------
+    labels : numpy.ndarray of int64, shape (N,)
+        Cluster index of every input point (0 .. L-1); every point is assigned (sklearn's
+        ``cluster_all=True``): to the nearest cluster centre.
+    centers_px : numpy.ndarray, shape (L, 2)
+        Modes ``(x, y)`` in px, ordered like sklearn: by decreasing number of points within the
+        bandwidth.
+    """
+
+    labels: np.ndarray
+    centers_px: np.ndarray
+
+    @property
+    def n_clusters(self) -> int:
+        return int(self.centers_px.shape[0])
+
+
+@dataclass(frozen=True)
+class HoleCluster:
+    """One mean-shift cluster of active pixels (a hole candidate).
+
+    Attributes
+    ----------
+    label : int
+        Index of the cluster in the mean-shift result.
+    centroid_px : (float, float)
+        Mean ``(x, y)`` of the member pixels (the paper's :math:`\\vec W_l`).
+    mode_px : (float, float)
+        Mean-shift mode.
+    points_px : numpy.ndarray of int64, shape (M, 2)
+        Member active pixels ``(x, y)``.
+    n_events : int
+        Sum of ``|IWE|`` over the member pixels (number of events for a count IWE).
+    extent_px : float
+        Largest distance of a member pixel from the centroid.
+    """
+
+    label: int
+    centroid_px: tuple[float, float]
+    mode_px: tuple[float, float]
+    points_px: np.ndarray = field(repr=False)
+    n_events: int
+    extent_px: float
+
+    @property
+    def n_points(self) -> int:
+        return int(self.points_px.shape[0])
+
+
+def active_pixels(iwe: np.ndarray, *, threshold: float = 1.0, opening_kernel_px: int = 2) -> np.ndarray:
+    """Surface of active events: binarised ``|iwe| >= threshold`` after a morphological opening.
+
+    Parameters
+    ----------
+    iwe : numpy.ndarray, shape (H, W)
+        Image of warped events (counts or polarity sums).
+    threshold : float
+        Minimum ``|iwe|`` of an active pixel (events per pixel for a count IWE).
+    opening_kernel_px : int
+        Side of the square structuring element; 0 or 1 disables the opening.
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (H, W)
+    """
+    binary = (np.abs(iwe) >= threshold).astype(np.uint8)
+    if opening_kernel_px > 1:
+        k = int(opening_kernel_px)
+        kernel = np.ones((k, k), np.uint8)
+        # cv2.morphologyEx(MORPH_OPEN) dilates with the same anchor as it erodes, which shifts the
+        # result by one pixel for even kernels; dilating with the reflected anchor gives the
+        # textbook opening (erosion then dilation by the reflected element), shift-free.
+        a = k // 2
+        binary = cv2.erode(binary, kernel, anchor=(a, a), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        binary = cv2.dilate(
+            binary, kernel, anchor=(k - 1 - a, k - 1 - a), borderType=cv2.BORDER_CONSTANT, borderValue=0
+        )
+    return binary.astype(bool)
+
+
+def mask_to_points(mask: np.ndarray) -> np.ndarray:
+    """Coordinates ``(x, y)`` of the true pixels of a mask, int64, shape (M, 2), row-major order."""
+    rows, cols = np.nonzero(mask)
+    return np.column_stack([cols, rows]).astype(np.int64)
+
+
+def cluster_meanshift_sklearn(points, bandwidth_px: float, *, bin_seeding: bool = False) -> MeanShiftResult:
+    """Reference: :class:`sklearn.cluster.MeanShift` (flat kernel is its only kernel).
+
+    Parameters
+    ----------
+    points : array_like, shape (N, 2)
+        ``(x, y)`` in px.
+    bandwidth_px : float
+        Kernel radius ``beta`` in px (points with distance <= beta are in the window).
+    bin_seeding : bool
+        sklearn's coarse seeding (faster, may differ); default seeds from every point.
+    """
+    from sklearn.cluster import MeanShift
+
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if pts.shape[0] == 0:
+        return MeanShiftResult(np.empty(0, np.int64), np.empty((0, 2)))
+    ms = MeanShift(bandwidth=bandwidth_px, bin_seeding=bin_seeding, cluster_all=True).fit(pts)
+    return MeanShiftResult(ms.labels_.astype(np.int64), np.asarray(ms.cluster_centers_, dtype=np.float64))
+
+
+def _grid_mode_candidates(pts: np.ndarray, bandwidth_px: float, max_iter: int, cell_px: int = 1) -> np.ndarray:
+    """Mean-shift of every point on a grid of ``cell_px`` cells; returns the distinct grid modes (K, 2).
+
+    Window sums ``S``, ``Sum dx``, ``Sum dy`` over a disk of radius ``beta`` are computed for every
+    cell of the points' bounding box with three :func:`cv2.filter2D` correlations of the point-count
+    image; each cell then points at ``cell + round(mean offset)``, and pointer doubling follows all
+    trajectories at once. Means of point subsets stay inside the bounding box, so it suffices.
+    """
+    origin = pts.min(axis=0)
+    grid = np.rint((pts - origin) / cell_px).astype(np.int64)
+    width, height = (grid.max(axis=0) + 1).tolist()
+    flat = grid[:, 1] * width + grid[:, 0]
+    counts = np.bincount(flat, minlength=width * height).reshape(height, width).astype(np.float32)
+
+    b_cells = bandwidth_px / cell_px
+    rad = int(math.floor(b_cells))
+    d = np.arange(-rad, rad + 1)
+    dxx, dyy = np.meshgrid(d, d)
+    disk = (dxx * dxx + dyy * dyy) <= b_cells * b_cells
+    k0 = disk.astype(np.float32)
+    kx = (disk * dxx).astype(np.float32)
+    ky = (disk * dyy).astype(np.float32)
+    border = cv2.BORDER_CONSTANT
+    s0 = cv2.filter2D(counts, cv2.CV_32F, k0, borderType=border)
+    sx = cv2.filter2D(counts, cv2.CV_32F, kx, borderType=border)
+    sy = cv2.filter2D(counts, cv2.CV_32F, ky, borderType=border)
+
+    valid = s0 > 0.5
+    inv = np.where(valid, 1.0 / np.maximum(s0, 0.5), 0.0)
+    step_x = np.rint(sx * inv).astype(np.int64)
+    step_y = np.rint(sy * inv).astype(np.int64)
+    yy, xx = np.indices((height, width))
+    tx = np.clip(xx + step_x, 0, width - 1)
+    ty = np.clip(yy + step_y, 0, height - 1)
+    nxt = (ty * width + tx).ravel()
+    self_idx = np.arange(width * height)
+    nxt[~valid.ravel()] = self_idx[~valid.ravel()]
+    for _ in range(max(1, math.ceil(math.log2(max_iter + 1)))):
+        nxt = nxt[nxt]
+    modes = np.unique(nxt[flat])
+    return origin + cell_px * np.column_stack([modes % width, modes // width]).astype(np.float64)
+
+
+def _refine_modes(
+    centers: np.ndarray, pts: np.ndarray, bandwidth_px: float, max_iter: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Exact flat-kernel mean-shift from the candidates, with sklearn's stopping rule.
+
+    Returns the converged means and their intensities (number of points within the bandwidth of the
+    mean before the last step, like sklearn).
+    """
+    b2 = bandwidth_px * bandwidth_px
+    stop = 1e-3 * bandwidth_px
+    out = centers.copy()
+    intensity = np.zeros(centers.shape[0], np.int64)
+    active = np.arange(centers.shape[0])
+    x = pts[:, 0]
+    y = pts[:, 1]
+    for _ in range(max_iter + 1):
+        if active.size == 0:
+            break
+        c = out[active]
+        within = (c[:, 0:1] - x) ** 2 + (c[:, 1:2] - y) ** 2 <= b2
+        n = within.sum(axis=1)
+        has = n > 0
+        new = c.copy()
+        wf = within[has].astype(np.float64)
+        new[has, 0] = wf @ x / n[has]
+        new[has, 1] = wf @ y / n[has]
+        shift = np.hypot(new[:, 0] - c[:, 0], new[:, 1] - c[:, 1])
+        out[active] = new
+        intensity[active] = n
+        done = (shift <= stop) | ~has
+        active = active[~done]
+    return out, intensity
+
+
+def _postprocess(modes: np.ndarray, intensity: np.ndarray, pts: np.ndarray, bandwidth_px: float) -> MeanShiftResult:
+    """sklearn's post-processing: sort by intensity, suppress modes within the bandwidth, label by nearest."""
+    keep = intensity > 0
+    modes, intensity = modes[keep], intensity[keep]
+    # Deduplicate identical modes (sklearn keys a dict by the mean's tuple).
+    uniq, first = np.unique(modes, axis=0, return_index=True)
+    modes, intensity = uniq, intensity[first]
+    # Sort by (intensity, x, y) descending, like sorted(..., key=(intensity, tuple), reverse=True).
+    order = np.lexsort((modes[:, 1], modes[:, 0], intensity))[::-1]
+    modes = modes[order]
+    b2 = bandwidth_px * bandwidth_px
+    unique = np.ones(modes.shape[0], bool)
+    for i in range(modes.shape[0]):
+        if unique[i]:
+            near = ((modes - modes[i]) ** 2).sum(axis=1) <= b2
+            unique[near] = False
+            unique[i] = True
+    centers = modes[unique]
+    d2 = (pts[:, None, 0] - centers[None, :, 0]) ** 2 + (pts[:, None, 1] - centers[None, :, 1]) ** 2
+    labels = np.argmin(d2, axis=1).astype(np.int64)
+    return MeanShiftResult(labels, centers)
+
+
+def cluster_meanshift_fast(
+    points, bandwidth_px: float, *, max_iter: int = 300, cell_px: int | None = None
+) -> MeanShiftResult:
+    """Flat-kernel mean-shift giving sklearn's clusters, orders of magnitude faster.
+
+    Every point is a seed, as in :func:`cluster_meanshift_sklearn`. All seeds are first run on a
+    pixel grid at once (disk window sums by :func:`cv2.filter2D`, trajectories by pointer doubling);
+    the few distinct grid modes are then refined by the exact continuous mean-shift on the points
+    (sklearn's stopping rule ``shift <= 1e-3 beta``) and post-processed like sklearn (modes sorted by
+    intensity, near-duplicates within ``beta`` suppressed, points labelled by nearest mode).
+
+    The result matches sklearn whenever every continuous mode has a basin of attraction at least a
+    pixel wide (true for hole rings; a mode could differ only in degenerate, sub-pixel basins).
+    Use a non-integer ``bandwidth_px`` to avoid exact ties of integer pixel distances with the
+    window boundary.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, 2)
+        ``(x, y)`` in px; integer pixel coordinates (active pixels) are the intended input.
+    bandwidth_px : float
+        Kernel radius ``beta``, px.
+    max_iter : int
+        Iteration cap (sklearn's default 300).
+    cell_px : int, optional
+        Grid cell of the first stage, px; default ``max(1, beta // 12)`` (a coarse grid only has to
+        put a candidate into each mode's basin; the exact stage does the rest).
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if pts.shape[0] == 0:
+        return MeanShiftResult(np.empty(0, np.int64), np.empty((0, 2)))
+    if not bandwidth_px > 0:
+        raise ValueError(f"bandwidth_px must be positive, got {bandwidth_px}")
+    cell = max(1, int(bandwidth_px // 12)) if cell_px is None else int(cell_px)
+    candidates = _grid_mode_candidates(pts, bandwidth_px, max_iter, cell)
+    modes, intensity = _refine_modes(candidates, pts, bandwidth_px, max_iter)
+    return _postprocess(modes, intensity, pts, bandwidth_px)
+
+
+def cluster_meanshift(points, bandwidth_px: float, *, method: Literal["fast", "sklearn"] = "fast") -> MeanShiftResult:
+    """Flat-kernel mean-shift by either implementation (same interface and result)."""
+    if method == "fast":
+        return cluster_meanshift_fast(points, bandwidth_px)
+    if method == "sklearn":
+        return cluster_meanshift_sklearn(points, bandwidth_px)
+    raise ValueError(f"method must be 'fast' or 'sklearn', got {method!r}")
+
+
+def detect_holes(
+    iwe: np.ndarray,
+    *,
+    bandwidth_px: float,
+    threshold: float = 1.0,
+    opening_kernel_px: int = 2,
+    min_cluster_px: int = 20,
+    method: Literal["fast", "sklearn"] = "fast",
+) -> list[HoleCluster]:
+    """Detect hole candidates in an IWE: opening, SAE, mean-shift clusters.
+
+    Parameters
+    ----------
+    iwe : numpy.ndarray, shape (H, W)
+        Image of warped events (a count IWE is recommended, see :mod:`countersink.warping`).
+    bandwidth_px : float
+        Mean-shift bandwidth ``beta`` in px (a little above the largest outer radius in px).
+    threshold, opening_kernel_px
+        See :func:`active_pixels`.
+    min_cluster_px : int
+        Clusters with fewer active pixels are dropped (residual noise).
+    method : {"fast", "sklearn"}
+        Mean-shift implementation.
+
+    Returns
+    -------
+    list of HoleCluster
+        In mean-shift order (decreasing mode intensity); ``label`` indexes that order.
+    """
+    mask = active_pixels(iwe, threshold=threshold, opening_kernel_px=opening_kernel_px)
+    pts = mask_to_points(mask)
+    if pts.shape[0] == 0:
+        return []
+    ms = cluster_meanshift(pts, bandwidth_px, method=method)
+    weights = np.abs(iwe[pts[:, 1], pts[:, 0]])
+    order = np.argsort(ms.labels, kind="stable")
+    bounds = np.searchsorted(ms.labels[order], np.arange(ms.n_clusters + 1))
+    clusters = []
+    for lab in range(ms.n_clusters):
+        members = order[bounds[lab] : bounds[lab + 1]]
+        if members.size < min_cluster_px:
+            continue
+        p = pts[members]
+        c = p.mean(axis=0)
+        extent = float(np.sqrt(((p - c) ** 2).sum(axis=1).max()))
+        clusters.append(
+            HoleCluster(
+                label=lab,
+                centroid_px=(float(c[0]), float(c[1])),
+                mode_px=(float(ms.centers_px[lab, 0]), float(ms.centers_px[lab, 1])),
+                points_px=p,
+                n_events=int(round(float(weights[members].sum()))),
+                extent_px=extent,
+            )
+        )
+    return clusters
+
+
+def select_nearest_cluster(clusters: Sequence[HoleCluster], principal_point) -> HoleCluster | None:
+    """The cluster whose centroid is nearest the principal point (the paper's L*); None if empty.
+
+    Parameters
+    ----------
+    clusters : sequence of HoleCluster
+    principal_point : (float, float)
+        ``(cx_px, cy_px)``.
+    """
+    if not clusters:
+        return None
+    cx, cy = float(principal_point[0]), float(principal_point[1])
+    d2 = [(c.centroid_px[0] - cx) ** 2 + (c.centroid_px[1] - cy) ** 2 for c in clusters]
+    return clusters[int(np.argmin(d2))]
+
+
+def label_image(clusters: Sequence[HoleCluster], shape: tuple[int, int], *, dilate_px: int = 1) -> np.ndarray:
+    """int32 image of cluster labels (``-1`` where no cluster), for mapping events to clusters.
+
+    Parameters
+    ----------
+    clusters : sequence of HoleCluster
+    shape : (int, int)
+        ``(height_px, width_px)``.
+    dilate_px : int
+        Grow each cluster by this many pixels (square element) so that events on pixels the opening
+        removed (thin stretches of an edge) still map to their cluster; where grown clusters touch,
+        the higher label wins.
+    """
+    img = np.zeros(shape, np.uint16)
+    for c in clusters:
+        img[c.points_px[:, 1], c.points_px[:, 0]] = c.label + 1
+    if dilate_px > 0:
+        img = cv2.dilate(img, np.ones((2 * dilate_px + 1, 2 * dilate_px + 1), np.uint8))
+    return img.astype(np.int32) - 1
+
+
+def assign_events(x_w_px: np.ndarray, y_w_px: np.ndarray, labels_img: np.ndarray) -> np.ndarray:
+    """Cluster label of each warped event (``-1`` for none), looked up at its nearest pixel.
+
+    Lets the circle fit use the sub-pixel warped coordinates of the events of a cluster rather than
+    the integer active pixels.
+    """
+    height, width = labels_img.shape
+    xs = np.floor(np.asarray(x_w_px) + 0.5)
+    ys = np.floor(np.asarray(y_w_px) + 0.5)
+    ok = (xs >= 0) & (xs < width) & (ys >= 0) & (ys < height)
+    out = np.full(xs.shape, -1, np.int32)
+    out[ok] = labels_img[ys[ok].astype(np.intp), xs[ok].astype(np.intp)]
+    return out

@@ -1,0 +1,274 @@
+"""One result per physical hole per sweep: track per-batch detections along the known flow.
+
+During a sweep a hole is detected in many consecutive event batches. :class:`HoleTracker` links
+those detections into tracks, closes a track when its hole has left the field of view or has not been
+seen for ``max_missed`` batches, and reports per hole the batch(es) where it was nearest the
+principal point (where the concentric model and the paper's L* selection are most accurate), how many
+batches and events contributed, and a hole number in sweep order.
+
+Per batch, the detections are hole centres in the IWE of that batch, i.e. image positions at the
+batch reference time ``t_ref_us``. A track predicts its hole at a later time by moving its last
+observed position along the flow: ``p(t) = p_last + flow (t - t_last)``. Detections are associated to
+predictions by minimum total distance (Hungarian assignment) within ``gate_px``; unassigned
+detections start new tracks.
+
+Numbering: tracks get hole numbers when they close, in the order of their closest approach to the
+principal point (for tracks closing in the same update); with a constant sweep, holes leave the
+field of view in that order, so the numbers follow the sweep. Plain class, no I/O.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+US_PER_S = 1_000_000.0
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One hole detection in one batch.
+
+    Attributes
+    ----------
+    x_px, y_px : float
+        Hole centre in the batch's IWE (image position at the batch reference time).
+    n_events : int
+        Events that support it (e.g. :attr:`countersink.detection.HoleCluster.n_events`).
+    payload : Any
+        Anything the caller wants back with the best observation (a fit result, a cluster).
+    """
+
+    x_px: float
+    y_px: float
+    n_events: int = 0
+    payload: Any = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """A detection as stored in a track."""
+
+    batch_index: int
+    t_ref_us: int
+    x_px: float
+    y_px: float
+    n_events: int
+    distance_to_principal_px: float
+    payload: Any = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True)
+class HoleReport:
+    """One physical hole seen during the sweep.
+
+    Attributes
+    ----------
+    hole_number : int
+        1-based, in sweep order.
+    track_id : int
+        Internal id (order of track creation).
+    observations : tuple of Observation
+        All detections of the hole, in time order.
+    best : tuple of Observation
+        The ``n_best`` observations nearest the principal point, nearest first.
+    n_batches, n_events : int
+        Batches in which the hole was detected, and the events of those detections.
+    t_closest_us : float
+        Estimated time of closest approach to the principal point (from the flow).
+    end_reason : str
+        ``"left_fov"``, ``"missed"`` or ``"finished"``.
+    """
+
+    hole_number: int
+    track_id: int
+    observations: tuple[Observation, ...]
+    best: tuple[Observation, ...]
+    n_batches: int
+    n_events: int
+    t_closest_us: float
+    end_reason: str
+
+
+@dataclass
+class _Track:
+    track_id: int
+    observations: list[Observation]
+    missed: int = 0
+
+    @property
+    def last(self) -> Observation:
+        return self.observations[-1]
+
+    def predict(self, t_us: int, flow: np.ndarray) -> np.ndarray:
+        dt_s = (t_us - self.last.t_ref_us) / US_PER_S
+        return np.array([self.last.x_px, self.last.y_px]) + flow * dt_s
+
+
+class HoleTracker:
+    """Link per-batch hole detections into one track per physical hole.
+
+    Parameters
+    ----------
+    principal_point_px : (float, float)
+        ``(cx, cy)``.
+    gate_px : float
+        Largest distance between a prediction and an associated detection, px.
+    max_missed : int
+        A track closes after this many consecutive batches without a detection.
+    image_shape : (int, int), optional
+        ``(height_px, width_px)``; when given, a track closes as soon as its predicted centre is
+        more than ``fov_margin_px`` outside the image.
+    fov_margin_px : float
+        See ``image_shape``.
+    n_best : int
+        Observations nearest the principal point reported per hole.
+    min_batches : int
+        Tracks with fewer detections are dropped as spurious when they close.
+    """
+
+    def __init__(
+        self,
+        principal_point_px,
+        *,
+        gate_px: float = 20.0,
+        max_missed: int = 3,
+        image_shape: tuple[int, int] | None = None,
+        fov_margin_px: float = 0.0,
+        n_best: int = 1,
+        min_batches: int = 1,
+    ) -> None:
+        self.principal_point_px = np.asarray(principal_point_px, dtype=np.float64).reshape(2)
+        self.gate_px = float(gate_px)
+        self.max_missed = int(max_missed)
+        self.image_shape = image_shape
+        self.fov_margin_px = float(fov_margin_px)
+        self.n_best = int(n_best)
+        self.min_batches = int(min_batches)
+        self._tracks: list[_Track] = []
+        self._next_track_id = 0
+        self._next_hole_number = 1
+        self._batch_index = 0
+        self._last_flow = np.zeros(2)
+        self.reports: list[HoleReport] = []
+
+    @property
+    def active_tracks(self) -> int:
+        return len(self._tracks)
+
+    def update(self, t_ref_us: int, detections: Sequence[Detection], flow_px_s) -> list[HoleReport]:
+        """Add the detections of one batch; return the holes whose tracks closed now.
+
+        Parameters
+        ----------
+        t_ref_us : int
+            Reference time of the batch's IWE, microseconds (non-decreasing over calls).
+        detections : sequence of Detection
+            Hole centres found in the batch.
+        flow_px_s : array_like, shape (2,)
+            Image flow of the panel during the batch, px/s.
+        """
+        flow = np.asarray(flow_px_s, dtype=np.float64).reshape(2)
+        self._last_flow = flow
+        batch = self._batch_index
+        self._batch_index += 1
+        t_ref_us = int(t_ref_us)
+
+        det_xy = np.array([[d.x_px, d.y_px] for d in detections], dtype=np.float64).reshape(-1, 2)
+        assigned_det = np.zeros(det_xy.shape[0], bool)
+        assigned_trk = np.zeros(len(self._tracks), bool)
+        if self._tracks and det_xy.shape[0]:
+            pred = np.array([t.predict(t_ref_us, flow) for t in self._tracks])
+            cost = np.hypot(pred[:, None, 0] - det_xy[None, :, 0], pred[:, None, 1] - det_xy[None, :, 1])
+            big = 1e6 * (1.0 + self.gate_px)
+            rows, cols = linear_sum_assignment(np.where(cost <= self.gate_px, cost, big))
+            for ti, di in zip(rows, cols, strict=True):
+                if cost[ti, di] <= self.gate_px:
+                    self._tracks[ti].observations.append(self._observation(batch, t_ref_us, detections[di]))
+                    self._tracks[ti].missed = 0
+                    assigned_det[di] = True
+                    assigned_trk[ti] = True
+
+        closing: list[tuple[_Track, str]] = []
+        keep: list[_Track] = []
+        for ti, trk in enumerate(self._tracks):
+            if not assigned_trk[ti]:
+                trk.missed += 1
+            reason = None
+            if self._outside_fov(trk.predict(t_ref_us, flow)):
+                reason = "left_fov"
+            elif trk.missed > self.max_missed:
+                reason = "missed"
+            if reason is None:
+                keep.append(trk)
+            else:
+                closing.append((trk, reason))
+        for di in np.flatnonzero(~assigned_det):
+            keep.append(_Track(self._next_track_id, [self._observation(batch, t_ref_us, detections[di])]))
+            self._next_track_id += 1
+        self._tracks = keep
+        return self._close(closing, flow)
+
+    def finish(self) -> list[HoleReport]:
+        """Close every open track (end of sweep); return their reports. ``reports`` then holds all."""
+        closing = [(t, "finished") for t in self._tracks]
+        self._tracks = []
+        return self._close(closing, self._last_flow)
+
+    # ------------------------------------------------------------------------------------------
+
+    def _observation(self, batch: int, t_ref_us: int, det: Detection) -> Observation:
+        dist = float(np.hypot(det.x_px - self.principal_point_px[0], det.y_px - self.principal_point_px[1]))
+        return Observation(
+            batch, t_ref_us, float(det.x_px), float(det.y_px), int(det.n_events), dist, det.payload
+        )
+
+    def _outside_fov(self, xy: np.ndarray) -> bool:
+        if self.image_shape is None:
+            return False
+        height, width = self.image_shape
+        m = self.fov_margin_px
+        return bool(
+            xy[0] < -0.5 - m or xy[0] > width - 0.5 + m or xy[1] < -0.5 - m or xy[1] > height - 0.5 + m
+        )
+
+    def _closest_approach_us(self, trk: _Track, flow: np.ndarray) -> float:
+        """Time at which the constant-flow trajectory through the best observation is nearest the centre."""
+        best = min(trk.observations, key=lambda o: o.distance_to_principal_px)
+        speed2 = float(flow @ flow)
+        if speed2 == 0.0:
+            return float(best.t_ref_us)
+        rel = self.principal_point_px - np.array([best.x_px, best.y_px])
+        return float(best.t_ref_us + (rel @ flow) / speed2 * US_PER_S)
+
+    def _close(self, closing: list[tuple[_Track, str]], flow: np.ndarray) -> list[HoleReport]:
+        items = []
+        for trk, reason in closing:
+            if len(trk.observations) < self.min_batches:
+                continue
+            items.append((self._closest_approach_us(trk, flow), trk, reason))
+        items.sort(key=lambda it: (it[0], it[1].track_id))
+        out = []
+        for t_closest, trk, reason in items:
+            obs = tuple(trk.observations)
+            best = tuple(
+                sorted(obs, key=lambda o: (o.distance_to_principal_px, o.batch_index))[: self.n_best]
+            )
+            report = HoleReport(
+                hole_number=self._next_hole_number,
+                track_id=trk.track_id,
+                observations=obs,
+                best=best,
+                n_batches=len(obs),
+                n_events=int(sum(o.n_events for o in obs)),
+                t_closest_us=t_closest,
+                end_reason=reason,
+            )
+            self._next_hole_number += 1
+            out.append(report)
+        self.reports.extend(out)
+        return out
