@@ -49,7 +49,8 @@ def main() -> None:
             full = args.length_mm is None or args.length_mm >= wp.length_mm
             budget = (f"{wall / 120:.2f} of 2 min" if full else "n/a (partial sweep)")
             print(f"| {wp_name} | {speed:g} | {in_view} | {sensor_s:.2f} | {wall:.1f} | {n:,} | {n / wall / 1e6:.2f} | "
-                  f"{n / sensor_s / 1e6:.2f} | {res.n_render_samples:,} | {res.roi_rows[0]}-{res.roi_rows[1]} | {budget} |")
+                  f"{n / sensor_s / 1e6:.2f} | {res.n_render_samples:,} | {res.roi_rows[0]}-{res.roi_rows[1]} | "
+                  f"{budget} |")
 
 
 if __name__ == "__main__":

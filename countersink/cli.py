@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 
 
-
 def _add_sweep_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workpiece", default="A", help="A, B, C or a workpiece YAML/JSON file (default: A)")
     p.add_argument("--speed-m-s", type=float, default=0.5, help="sweep speed, m/s (default: 0.5)")
@@ -55,10 +54,8 @@ def _sweep_config(args: argparse.Namespace):
 
 
 def run_simulate(args: argparse.Namespace) -> int:
-    from countersink.io import open_writer
+    from countersink.io import FORMATS, open_writer
     from countersink.simulation import simulate_sweep
-
-    from countersink.io import FORMATS
 
     cfg = _sweep_config(args)
     out = Path(args.out)
@@ -87,35 +84,63 @@ def run_simulate(args: argparse.Namespace) -> int:
 
 
 def run_main_job(args: argparse.Namespace) -> int:
-    """The main job: a full simulated sweep, summarised per hole (grows into the full service run)."""
+    """The main job: a full simulated sweep, inspected, scored against the simulator's ground truth.
+
+    The inspection sees only the events, the camera file and the commanded sweep (velocity, standoff);
+    the ground truth is read afterwards, to score. (The services issue moves this onto Zenoh.)
+    """
     import numpy as np
 
+    from countersink.pipeline import InspectionConfig, inspect_events
     from countersink.simulation import simulate_sweep
 
     cfg = _sweep_config(args)
     t0 = time.perf_counter()
     res = simulate_sweep(cfg, progress=not args.quiet)
-    wall = time.perf_counter() - t0
+    t_sim = time.perf_counter() - t0
     ev = res.events
     sensor_s = res.trajectory.duration_us * 1e-6
+    meta = res.metadata
+    t0 = time.perf_counter()
+    results = inspect_events(ev, meta.camera, meta.sweep.velocity_camera_m_s, meta.sweep.standoff_mm,
+                             InspectionConfig())
+    t_inspect = time.perf_counter() - t0
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "ground_truth.json").write_text(json.dumps(res.ground_truth, indent=1))
+    (out / "holes.json").write_text(json.dumps([r.to_dict() for r in results], indent=1, default=float))
     np.save(out / "events.npy", ev)
-    holes = [h for h in res.ground_truth["holes"] if h["countersunk"]]
+
     print(f"workpiece {cfg.workpiece.workpiece_id}: {len(cfg.workpiece.holes)} holes "
           f"({len(cfg.workpiece.countersinks)} countersunk), sweep {cfg.speed_m_s:g} m/s over "
           f"{res.trajectory.position_mm[-1, 0] - res.trajectory.position_mm[0, 0]:.0f} mm")
-    print(f"simulated {len(ev):,} events in {sensor_s:.2f} s of sensor time "
-          f"({len(ev) / sensor_s / 1e6:.2f} Mev/s) in {wall:.1f} s wall time; ON fraction {(ev['p'] > 0).mean():.3f}")
-    print(f"{'order':>5} {'hole':<10} {'t_center ms':>11} {'events +-10ms':>13} {'r px':>6} {'R px':>6} {'depth mm':>8}")
-    for h in holes:
-        t_c = h["t_center_us"]
-        lo, hi = np.searchsorted(ev["t"], [t_c - 10_000, t_c + 10_000])
-        print(f"{h['sweep_order']:>5} {h['hole_id']:<10} {t_c / 1e3:>11.1f} {hi - lo:>13,} "
-              f"{h['inner_radius_px']:>6.2f} {h['outer_radius_px']:>6.2f} {h['depth_mm']:>8.4f}")
-    print(f"wrote {out / 'events.npy'} and {out / 'ground_truth.json'}")
-    print("(detection and measurement join this run with the inspection-core and services issues)")
+    print(f"simulated {len(ev):,} events in {sensor_s:.2f} s of sensor time ({len(ev) / sensor_s / 1e6:.2f} Mev/s) "
+          f"in {t_sim:.1f} s; inspected in {t_inspect:.1f} s")
+    truth = res.ground_truth["holes"]
+    used: set[int] = set()
+    errors = []
+    print(f"{'#':>3} {'hole':<10} {'csk':>3} {'depth mm':>8} {'true mm':>8} {'error mm':>8} {'R px':>6} "
+          f"{'r px':>6} flags")
+    for r in results:
+        # score only: match the result to the true hole passing the principal point nearest in time
+        cands = [(abs(h["t_center_us"] - r.t_closest_us), i) for i, h in enumerate(truth) if i not in used]
+        dt, i = min(cands) if cands else (None, None)
+        h = truth[i] if dt is not None and dt < 20_000 else None
+        if h is not None:
+            used.add(i)
+        err = r.depth_mm - h["depth_mm"] if (h and h["countersunk"] and r.is_countersink) else None
+        if err is not None:
+            errors.append(err)
+        print(f"{r.hole_number:>3} {h['hole_id'] if h else '(none)':<10} {'yes' if r.is_countersink else 'no':>3} "
+              f"{r.depth_mm:>8.4f} {h['depth_mm'] if h else float('nan'):>8.4f} "
+              f"{err if err is not None else float('nan'):>+8.4f} {r.R_px:>6.2f} {r.r_px:>6.2f} {','.join(r.flags)}")
+    centred = [i for i, h in enumerate(truth) if h["countersunk"] and h["t_covers_principal_point_us"]]
+    found = sum(1 for i in centred if i in used)
+    false = len(results) - len(used)
+    e = np.array(errors) if errors else np.full(2, np.nan)
+    print(f"countersinks passing the optical axis detected {found}/{len(centred)}, false detections {false}; "
+          f"depth error vs truth: bias {e.mean():+.4f} mm, sigma {e.std(ddof=1):.4f} mm (paper: 0.025 mm sigma)")
+    print(f"wrote {out / 'holes.json'}, {out / 'ground_truth.json'}, {out / 'events.npy'}")
     return 0
 
 
@@ -135,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     p_sim.add_argument("--quiet", action="store_true", help="no progress bar")
     p_sim.set_defaults(func=run_simulate)
 
-    p_run = sub.add_parser("run", help="main job: a full simulated inspection sweep, summarised")
+    p_run = sub.add_parser("run", help="main job: a full simulated sweep, inspected and scored")
     _add_sweep_arguments(p_run)
     p_run.add_argument("--out", default="results/run", help="output folder")
     p_run.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -1,0 +1,219 @@
+"""Stream a recording from any readable format into any writable one.
+
+Command line (registered by the ``countersink`` CLI through :func:`add_convert_subparser`, or standalone)::
+
+    countersink convert INPUT OUTPUT [--from FMT] [--to FMT] [--width W --height H] [--camera CAM.yaml]
+    python -m countersink.io.convert INPUT OUTPUT ...
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from countersink.camera import ConfigError, load_camera
+from countersink.io.base import DEFAULT_CHUNK_SIZE, EventReader, PathLike, RecordingError
+from countersink.io.registry import format_table, open_reader, open_writer
+
+
+def _progress_bar(reader: EventReader, enabled: bool):
+    """A tqdm bar in the best unit the reader offers: events (count known), bytes, or recording time."""
+    from tqdm import tqdm
+
+    common = {
+        "disable": not enabled,
+        "desc": f"convert {reader.path.name}",
+        "leave": False,
+        "dynamic_ncols": True,
+    }
+    if reader.n_events is not None:
+        return tqdm(total=reader.n_events, unit="ev", unit_scale=True, **common), "events"
+    if reader.bytes_read is not None:
+        total = reader.path.stat().st_size
+        return tqdm(total=total, unit="B", unit_scale=True, unit_divisor=1024, **common), "bytes"
+    if reader.time_range_us is not None:
+        t0, t1 = reader.time_range_us
+        return tqdm(total=max(t1 - t0, 1) / 1e6, unit="s", **common), "time"
+    return tqdm(unit="ev", unit_scale=True, **common), "events"
+
+
+def convert(
+    input: PathLike,
+    output: PathLike,
+    *,
+    input_format: str | None = None,
+    output_format: str | None = None,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+    progress: bool = True,
+    width: int | None = None,
+    height: int | None = None,
+    camera: PathLike | None = None,
+) -> int:
+    """Stream ``input`` into ``output``, batch by batch, keeping the metadata.
+
+    Parameters
+    ----------
+    input, output : str or os.PathLike
+        Source and destination files. The output is written to a temporary name and moved into place
+        only when everything went through, so a failed conversion leaves no partial output.
+    input_format, output_format : str, optional
+        Format names (:data:`countersink.io.FORMATS`); default: by extension.
+    chunk_size : int
+        Events per batch (memory use is about 16 bytes times this, twice over).
+    progress : bool
+        Show a tqdm progress bar on stderr (by events, bytes read, or recording time, whichever the
+        input can tell).
+    width, height : int, optional
+        Sensor size in pixels for inputs that do not record it (plain text, headerless RAW, foreign HDF5).
+    camera : str or os.PathLike, optional
+        Camera file (YAML/JSON, see :mod:`countersink.camera`) whose intrinsics are attached to the
+        output's metadata; its resolution must match the recording's.
+
+    Returns
+    -------
+    int
+        Number of events written.
+
+    Raises
+    ------
+    RecordingError
+        Unreadable input, unwritable output, or the same file on both sides.
+    """
+    src, dst = Path(input), Path(output)
+    if dst.exists() and src.exists() and src.resolve() == dst.resolve():
+        raise RecordingError(f"{dst}: input and output are the same file")
+    with open_reader(src, input_format, chunk_size=chunk_size, width=width, height=height) as reader:
+        metadata = reader.metadata
+        if camera is not None:
+            try:
+                intrinsics = load_camera(camera)
+            except ConfigError as exc:
+                raise RecordingError(f"{camera}: {exc}") from None
+            if (intrinsics.width_px, intrinsics.height_px) != (metadata.width_px, metadata.height_px):
+                raise RecordingError(
+                    f"{camera}: camera is {intrinsics.width_px}x{intrinsics.height_px} but {src} is "
+                    f"{metadata.width_px}x{metadata.height_px}"
+                )
+            metadata = dataclasses.replace(metadata, camera=intrinsics)
+        bar, unit = _progress_bar(reader, progress)
+        count = 0
+        with bar, open_writer(dst, metadata, output_format) as writer:
+            t_start = reader.time_range_us[0] if reader.time_range_us else 0
+            done = 0.0
+            for batch in reader:
+                writer.write(batch)
+                count += batch.size
+                if unit == "events":
+                    bar.update(batch.size)
+                elif unit == "bytes":
+                    now = reader.bytes_read or 0
+                    bar.update(now - done)
+                    done = now
+                elif batch.size:
+                    now = (int(batch["t"][-1]) - t_start) / 1e6
+                    bar.update(now - done)
+                    done = now
+    return count
+
+
+def _add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("input", metavar="INPUT", help="recording to read")
+    parser.add_argument(
+        "output", metavar="OUTPUT", help="file to write (format from its extension unless --to)"
+    )
+    parser.add_argument(
+        "--from", dest="input_format", metavar="FMT", help="input format (default: by extension)"
+    )
+    parser.add_argument(
+        "--to", dest="output_format", metavar="FMT", help="output format (default: by extension)"
+    )
+    parser.add_argument("--width", type=int, help="sensor width in pixels, for inputs that do not record it")
+    parser.add_argument(
+        "--height", type=int, help="sensor height in pixels, for inputs that do not record it"
+    )
+    parser.add_argument(
+        "--camera", metavar="CAM", help="camera YAML/JSON whose intrinsics go into the metadata"
+    )
+    parser.add_argument(
+        "--chunk-size",
+        type=int,
+        default=DEFAULT_CHUNK_SIZE,
+        metavar="N",
+        help=f"events per batch (default {DEFAULT_CHUNK_SIZE})",
+    )
+    parser.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+
+
+_DESCRIPTION = "Convert an event recording between file formats, streaming (constant memory)."
+
+
+def add_convert_subparser(subparsers) -> argparse.ArgumentParser:
+    """Register ``convert`` on an ``argparse`` subparsers object; its handler is ``args.func = run_convert``.
+
+    Parameters
+    ----------
+    subparsers
+        The object returned by ``ArgumentParser.add_subparsers()``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The new sub-parser.
+    """
+    parser = subparsers.add_parser(
+        "convert",
+        help="convert an event recording between formats",
+        description=_DESCRIPTION,
+        epilog="formats:\n" + format_table(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_arguments(parser)
+    parser.set_defaults(func=run_convert)
+    return parser
+
+
+def run_convert(args: argparse.Namespace) -> int:
+    """Run a parsed ``convert`` command; returns the process exit status (0 ok, 1 failed).
+
+    Errors are printed as one line on stderr, without a traceback.
+    """
+    if (args.width is None) != (args.height is None):
+        print("countersink convert: error: give both --width and --height", file=sys.stderr)
+        return 2
+    try:
+        n = convert(
+            args.input,
+            args.output,
+            input_format=args.input_format,
+            output_format=args.output_format,
+            chunk_size=args.chunk_size,
+            progress=args.progress,
+            width=args.width,
+            height=args.height,
+            camera=args.camera,
+        )
+    # ValueError covers ConfigError (camera file) and EventValidationError (events an output cannot hold).
+    except (RecordingError, ValueError, OSError) as exc:
+        print(f"countersink convert: error: {exc}", file=sys.stderr)
+        return 1
+    print(f"{args.input} -> {args.output}: {n} events")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``python -m countersink.io.convert``."""
+    parser = argparse.ArgumentParser(
+        prog="python -m countersink.io.convert",
+        description=_DESCRIPTION,
+        epilog="formats:\n" + format_table(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_arguments(parser)
+    return run_convert(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,590 @@
+"""The paper's per-sweep inspection pipeline, as pure functions and a streaming class (no I/O).
+
+For one linear sweep over a panel (camera velocity known, fronto-parallel panel at a known standoff)::
+
+    events --(batches of N_e)--> IWE with the planar flow --> opening / SAE / mean-shift clusters
+           --> HoleTracker (one track per physical hole) --> on each closed track: concentric-circle
+           fit on the warped events of its best batch(es) --> radii, depth, classification
+
+Per batch ``E_i`` of ``N_e`` consecutive events (the paper's event-count batching):
+
+1. flow ``(u_dot, v_dot) = (-F vx / Z, -F vy / Z)`` px/s (:func:`countersink.flow.planar_flow_px_s`);
+2. count IWE ``H_i`` at ``t_i`` = the batch's first timestamp (:func:`countersink.warping.image_of_warped_events`);
+3. clusters (:func:`countersink.detection.detect_holes`); clusters cut by the image border, or too
+   big / too small to be a hole, are not reported to the tracker (their centroid is biased and their
+   rings incomplete);
+4. every event is mapped back to its cluster at its *warped, sub-pixel* position
+   (:func:`~countersink.detection.label_image`, :func:`~countersink.detection.assign_events`) and
+   those points travel with the detection;
+5. :class:`countersink.tracking.HoleTracker` links the detections; when a track closes (hole left
+   the field of view, or lost), the ``fit_batches`` observations nearest the principal point are
+   merged (points of batch ``j`` moved to the reference time of the nearest one along the flow) and
+   fitted with :func:`countersink.fitting.fit_concentric_circles` (Huber by default);
+6. classification: a countersink shows two well separated, well covered concentric edges; a plain
+   pilot hole one. If the two-circle fit does not show that, the hole is re-fitted with one circle
+   (:func:`countersink.fitting.fit_circle`) and reported with ``is_countersink=False``;
+7. depth (:func:`countersink.depth.estimate_depth`): perspective-corrected and the paper's formula.
+
+Batch size
+----------
+``batch_events`` (N_e) defaults to 10 000, the value of the paper. On the simulated DVXplorer sweeps
+(about 5-6 Mev/s at 0.5 m/s) one batch spans ~2 ms, i.e. ~10 px of image motion, and one hole near
+the principal point collects 2-4 thousand events of it. Larger batches give more points per fit but
+let speed/latency errors smear the IWE; the pipeline merges the ``fit_batches`` nearest batches
+instead (default 3), which keeps each IWE sharp and still gives ~10 k points per fit.
+
+Everything is deterministic numpy; ground truth is never used here.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from countersink.camera import CameraIntrinsics
+from countersink.depth import estimate_depth
+from countersink.detection import assign_events, detect_holes, label_image
+from countersink.events import EVENT_DTYPE
+from countersink.fitting import fit_circle, fit_concentric_circles
+from countersink.flow import MM_PER_M, planar_flow_px_s
+from countersink.tracking import Detection as _Detection
+from countersink.tracking import HoleReport, HoleTracker
+from countersink.warping import image_of_warped_events, warp_events
+
+US_PER_S = 1_000_000.0
+
+
+@dataclass(frozen=True)
+class InspectionConfig:
+    """Settings of :func:`inspect_events` / :class:`SweepInspector`.
+
+    Attributes
+    ----------
+    batch_events : int
+        N_e, events per batch (paper: 10 000; see module docstring).
+    bandwidth_px : float
+        Mean-shift bandwidth beta, px: above the largest outer radius (26 px for workpiece A at 90 mm),
+        below the centre gap of neighbouring holes (63 px for B/C). Non-integer to avoid distance ties.
+    iwe_threshold : float
+        Minimum events per pixel of an active pixel.
+    opening_kernel_px : int
+        Side of the square opening element (2 removes specks and 1-px streaks of hot pixels).
+    min_cluster_px : int
+        Clusters with fewer active pixels are dropped.
+    min_cluster_events : int
+        Clusters with fewer events are not reported to the tracker.
+    max_hole_radius_px : float
+        Clusters whose 90th-percentile distance of a pixel from the centroid exceeds this are not
+        holes (two holes merged, texture blobs). A percentile, because mean-shift assigns stray
+        texture pixels to the nearest mode and the maximum is set by them.
+    border_margin_px : float
+        A cluster with an active pixel closer than this to the image border is cut by the field of
+        view and is not reported.
+    gate_px, max_missed, min_batches : tracking, see :class:`countersink.tracking.HoleTracker`.
+    fit_batches : int
+        Observations nearest the principal point merged for the fit.
+    loss : {"huber", "ols", "tukey"}
+        Robust loss of the circle fit (paper: Huber).
+    residual : {"geometric", "algebraic"}
+        Circle-fit residual (see :mod:`countersink.fitting`).
+    delta : float or "mad"
+        Loss threshold.
+    perspective_depth : bool
+        ``HoleResult.depth_mm`` is the perspective-corrected depth (default) or the paper's.
+    angle_deg : float
+        Included countersink angle phi.
+    min_fit_events : int
+        Fewer merged points: the hole is reported with ``fit_ok=False`` and NaN dimensions.
+    seed_polarity : int
+        Polarity of the events used for the seed fit (+1: ON; 0: all events). A dark bore keeps
+        emitting OFF events after the leading edge passed (they warp *inside* the bore, thousands per
+        batch, more than the inner edge holds); the ON events of a dark hole on a brighter panel are
+        only on the edges. The seed fit on them gives the circles, the final fit uses every event
+        within the gates.
+    fit_polarity : int
+        0 (default): final fit on events of both polarities; +1 / -1: on that polarity only.
+    seed_peak_ratio : float
+        Second radial-histogram peak must be this high relative to the first to seed two edges.
+    bore_gate_px, outer_gate_px : float
+        Final fit on the events with ``r_seed - bore_gate <= d <= R_seed + outer_gate`` (distance
+        ``d`` to the seed centre): the bore interior and the surrounding texture are not edges.
+        ``bore_gate_px = 1.5`` because the bore's trailing OFF events start right at the inner edge:
+        on the development sweep (workpiece A, 0.5 m/s, seed 1) a 3 px gate biased ``r`` by
+        -0.3 to -0.6 px (depth +0.01 to +0.05 mm), 1.5 px by -0.1 to -0.2 px.
+    min_edge_separation_px : float
+        ``R - r`` below this: one edge, not a countersink.
+    min_edge_fraction : float
+        Each edge must hold at least this fraction of the fitted points to count as an edge.
+    min_edge_coverage : float
+        Each edge must cover at least this fraction of the angular sectors (inliers) to count.
+    max_fit_distance_px : float
+        The fitted observation should be within this of the principal point; otherwise the
+        ``"off_axis"`` flag is set (the concentric model degrades off axis).
+    """
+
+    batch_events: int = 10_000
+    bandwidth_px: float = 37.5
+    iwe_threshold: float = 1.0
+    opening_kernel_px: int = 2
+    min_cluster_px: int = 40
+    min_cluster_events: int = 300
+    max_hole_radius_px: float = 45.0
+    border_margin_px: float = 2.0
+    gate_px: float = 20.0
+    max_missed: int = 6
+    min_batches: int = 5
+    fit_batches: int = 3
+    loss: Literal["huber", "ols", "tukey"] = "huber"
+    residual: Literal["algebraic", "geometric"] = "geometric"
+    delta: float | Literal["mad"] = "mad"
+    perspective_depth: bool = True
+    angle_deg: float = 100.0
+    min_fit_events: int = 50
+    seed_polarity: int = 1
+    seed_peak_ratio: float = 0.1
+    fit_polarity: int = 0
+    bore_gate_px: float = 1.5
+    outer_gate_px: float = 4.0
+    min_edge_separation_px: float = 3.5
+    min_edge_fraction: float = 0.05
+    min_edge_coverage: float = 0.25
+    max_fit_distance_px: float = 20.0
+
+    def __post_init__(self) -> None:
+        if self.batch_events < 100:
+            raise ValueError(f"batch_events must be >= 100, got {self.batch_events}")
+        if not self.bandwidth_px > 0:
+            raise ValueError(f"bandwidth_px must be positive, got {self.bandwidth_px}")
+        if self.fit_batches < 1:
+            raise ValueError(f"fit_batches must be >= 1, got {self.fit_batches}")
+
+
+@dataclass(frozen=True)
+class HoleResult:
+    """One hole measured in one sweep.
+
+    Attributes
+    ----------
+    hole_number : int
+        1-based, in sweep order.
+    is_countersink : bool
+        Two concentric edges found; False for a plain (pilot) hole or a failed fit.
+    center_px : (float, float)
+        Fitted centre at ``t_ref_us``.
+    t_ref_us : int
+        Reference time of the (nearest) fitted batch.
+    t_closest_us : float
+        Time the hole crossed nearest the principal point (from the tracker).
+    r_px, R_px : float
+        Inner and outer radius (equal for a plain hole), px.
+    r_mm, R_mm : float
+        Metric radii (inner one at the depth of the inner edge when perspective-corrected).
+    depth_mm : float
+        Countersink depth (perspective-corrected if configured, else the paper's); 0 for a plain hole.
+    depth_paper_mm : float
+        The paper's formula ``(R_m - r_m) / tan(phi/2)``; 0 for a plain hole.
+    residual_rms_px, inlier_ratio : float
+        Fit quality (RMS geometric distance of inliers; fraction within 1 px of its circle).
+    n_events : int
+        Points used in the fit.
+    edge_coverage_inner, edge_coverage_outer : float
+        Angular coverage of the inlier points of each edge (inner is NaN for a plain hole).
+    n_inner, n_outer : int
+        Points on each edge (n_inner 0 for a plain hole).
+    param_std_px : tuple of float
+        Standard errors of (r, R, h, k) (r = R entries equal for a plain hole).
+    n_batches : int
+        Batches in which the hole was detected.
+    n_fit_batches : int
+        Batches merged for the fit.
+    t_window_us : (int, int)
+        First and last timestamp of the fitted events.
+    distance_to_principal_px : float
+        Distance of the nearest fitted detection from the principal point.
+    fit_ok : bool
+        A fit was possible and converged.
+    end_reason : str
+        Why the track closed (tracker).
+    flags : tuple of str
+        Quality warnings: ``"off_axis"``, ``"low_coverage"``, ``"not_converged"``, ``"few_events"``,
+        ``"single_batch"``.
+    """
+
+    hole_number: int
+    is_countersink: bool
+    center_px: tuple[float, float]
+    t_ref_us: int
+    t_closest_us: float
+    r_px: float
+    R_px: float
+    r_mm: float
+    R_mm: float
+    depth_mm: float
+    depth_paper_mm: float
+    residual_rms_px: float
+    inlier_ratio: float
+    n_events: int
+    edge_coverage_inner: float
+    edge_coverage_outer: float
+    n_inner: int
+    n_outer: int
+    param_std_px: tuple[float, ...]
+    n_batches: int
+    n_fit_batches: int
+    t_window_us: tuple[int, int]
+    distance_to_principal_px: float
+    fit_ok: bool
+    end_reason: str
+    flags: tuple[str, ...] = field(default=())
+
+    def to_dict(self) -> dict:
+        """Plain-python dict (JSON-serialisable)."""
+        d = {}
+        for k in self.__dataclass_fields__:
+            v = getattr(self, k)
+            d[k] = list(v) if isinstance(v, tuple) else v
+        return d
+
+
+@dataclass(frozen=True)
+class _BatchHole:
+    """Payload of a detection: the warped events of the cluster."""
+
+    t_ref_us: int
+    x_w: np.ndarray
+    y_w: np.ndarray
+    p: np.ndarray
+    t_first_us: int
+    t_last_us: int
+
+
+class SweepInspector:
+    """Streaming pipeline: push event packets with :meth:`feed`, call :meth:`finish` at the end.
+
+    Parameters
+    ----------
+    camera : CameraIntrinsics
+    velocity_camera_m_s : array_like, shape (2,) or (3,)
+        Camera velocity in its own frame, m/s (z ignored).
+    standoff_mm : float
+        Camera centre to panel, mm.
+    config : InspectionConfig, optional
+
+    ``feed`` and ``finish`` return the holes completed by that call; :attr:`results` holds all.
+    """
+
+    def __init__(
+        self,
+        camera: CameraIntrinsics,
+        velocity_camera_m_s,
+        standoff_mm: float,
+        config: InspectionConfig | None = None,
+    ) -> None:
+        self.camera = camera
+        self.config = config or InspectionConfig()
+        self.standoff_mm = float(standoff_mm)
+        v = np.asarray(velocity_camera_m_s, dtype=np.float64).reshape(-1)
+        self.flow_px_s = planar_flow_px_s(v[:2] * MM_PER_M, camera.focal_px, self.standoff_mm)
+        self.shape = (int(camera.height_px), int(camera.width_px))
+        self.principal_point = (float(camera.cx_px), float(camera.cy_px))
+        c = self.config
+        self.tracker = HoleTracker(
+            self.principal_point,
+            gate_px=c.gate_px,
+            max_missed=c.max_missed,
+            image_shape=self.shape,
+            fov_margin_px=0.0,
+            n_best=c.fit_batches,
+            min_batches=c.min_batches,
+        )
+        self._pending: list[np.ndarray] = []
+        self._n_pending = 0
+        self.n_batches = 0
+        self.n_events = 0
+        self.results: list[HoleResult] = []
+        self._finished = False
+
+    # ------------------------------------------------------------------------------------------
+
+    def feed(self, events: np.ndarray) -> list[HoleResult]:
+        """Add a packet of time-sorted events; process every full batch of ``batch_events``."""
+        if self._finished:
+            raise RuntimeError("SweepInspector.finish() was already called")
+        if events.dtype != EVENT_DTYPE:
+            events = np.asarray(events).astype(EVENT_DTYPE)
+        if events.shape[0] == 0:
+            return []
+        self._pending.append(events)
+        self._n_pending += events.shape[0]
+        out: list[HoleResult] = []
+        n_e = self.config.batch_events
+        if self._n_pending < n_e:
+            return out
+        buf = np.concatenate(self._pending) if len(self._pending) > 1 else self._pending[0]
+        n_full = (buf.shape[0] // n_e) * n_e
+        for s in range(0, n_full, n_e):
+            out += self._process_batch(buf[s : s + n_e])
+        rest = buf[n_full:]
+        self._pending = [rest] if rest.shape[0] else []
+        self._n_pending = rest.shape[0]
+        return out
+
+    def finish(self) -> list[HoleResult]:
+        """Process the last partial batch (if at least half a batch) and close every track."""
+        if self._finished:
+            return []
+        out: list[HoleResult] = []
+        if self._n_pending >= self.config.batch_events // 2:
+            buf = np.concatenate(self._pending)
+            out += self._process_batch(buf)
+        self._pending = []
+        self._n_pending = 0
+        closed = [self._measure(rep) for rep in self.tracker.finish()]
+        self.results.extend(closed)
+        self._finished = True
+        return out + closed
+
+    # ------------------------------------------------------------------------------------------
+
+    def detect_batch(self, batch: np.ndarray) -> tuple[int, list[_Detection]]:
+        """Detections of one batch (reference time, detections with warped-event payloads)."""
+        c = self.config
+        t_ref = int(batch["t"][0])
+        flow = self.flow_px_s
+        x_w, y_w = warp_events(batch, flow, t_ref)
+        iwe = image_of_warped_events(batch, flow, t_ref, self.shape, voting="nearest", use_polarity=False)
+        clusters = detect_holes(
+            iwe,
+            bandwidth_px=c.bandwidth_px,
+            threshold=c.iwe_threshold,
+            opening_kernel_px=c.opening_kernel_px,
+            min_cluster_px=c.min_cluster_px,
+        )
+        height, width = self.shape
+        m = c.border_margin_px
+        keep = []
+        for cl in clusters:
+            p = cl.points_px
+            if cl.n_events < c.min_cluster_events:
+                continue
+            d = np.hypot(p[:, 0] - cl.centroid_px[0], p[:, 1] - cl.centroid_px[1])
+            if float(np.percentile(d, 90.0)) > c.max_hole_radius_px:
+                continue
+            lo, hi = p.min(axis=0), p.max(axis=0)
+            if lo[0] < m or lo[1] < m or hi[0] > width - 1 - m or hi[1] > height - 1 - m:
+                continue
+            keep.append(cl)
+        if not keep:
+            return t_ref, []
+        lab = assign_events(x_w, y_w, label_image(keep, self.shape, dilate_px=1))
+        dets = []
+        t = batch["t"]
+        for cl in keep:
+            sel = np.flatnonzero(lab == cl.label)
+            if sel.size < c.min_cluster_events:
+                continue
+            payload = _BatchHole(
+                t_ref,
+                x_w[sel].astype(np.float32),
+                y_w[sel].astype(np.float32),
+                batch["p"][sel].copy(),
+                int(t[sel[0]]),
+                int(t[sel[-1]]),
+            )
+            dets.append(_Detection(cl.centroid_px[0], cl.centroid_px[1], int(sel.size), payload=payload))
+        return t_ref, dets
+
+    def _process_batch(self, batch: np.ndarray) -> list[HoleResult]:
+        t_ref, dets = self.detect_batch(batch)
+        self.n_batches += 1
+        self.n_events += int(batch.shape[0])
+        reports = self.tracker.update(t_ref, dets, self.flow_px_s)
+        out = [self._measure(rep) for rep in reports]
+        self.results.extend(out)
+        return out
+
+    # ------------------------------------------------------------------------------------------
+
+    def _merged_points(self, rep: HoleReport) -> tuple[np.ndarray, int, tuple[int, int]]:
+        best = rep.best
+        t0 = best[0].t_ref_us
+        xs, ys, ps = [], [], []
+        for ob in best:
+            pl: _BatchHole = ob.payload
+            dt = (t0 - pl.t_ref_us) / US_PER_S
+            xs.append(pl.x_w.astype(np.float64) + self.flow_px_s[0] * dt)
+            ys.append(pl.y_w.astype(np.float64) + self.flow_px_s[1] * dt)
+            ps.append(pl.p)
+        pts = np.column_stack([np.concatenate(xs), np.concatenate(ys)])
+        tw = (min(ob.payload.t_first_us for ob in best), max(ob.payload.t_last_us for ob in best))
+        return pts, np.concatenate(ps), t0, tw
+
+    def _seed(self, pts: np.ndarray, center0: tuple[float, float]) -> np.ndarray | None:
+        """Initial ``[r, R, h, k]`` from the peaks of the radial histogram about ``center0``.
+
+        The strongest peak is one edge; the strongest peak at least ``min_edge_separation_px`` away
+        and at least ``seed_peak_ratio`` as high is the other (else ``r = R``: one edge). Far more
+        robust than 2-means of the radial distances, which texture events and half-rings fool.
+        """
+        c = self.config
+        d = np.hypot(pts[:, 0] - center0[0], pts[:, 1] - center0[1])
+        step = 0.5
+        edges = np.arange(1.0, c.max_hole_radius_px + step, step)
+        hist, _ = np.histogram(d, edges)
+        if hist.sum() == 0:
+            return None
+        hist = np.convolve(hist.astype(np.float64), np.array([1.0, 2.0, 3.0, 2.0, 1.0]) / 9.0, mode="same")
+        centres = 0.5 * (edges[:-1] + edges[1:])
+        i1 = int(np.argmax(hist))
+        far = np.abs(centres - centres[i1]) >= c.min_edge_separation_px
+        local_max = np.r_[False, (hist[1:-1] >= hist[:-2]) & (hist[1:-1] >= hist[2:]), False]
+        cand = np.flatnonzero(far & local_max & (hist >= c.seed_peak_ratio * hist[i1]))
+        if cand.size:
+            i2 = int(cand[np.argmax(hist[cand])])
+            r0, big_r0 = sorted((float(centres[i1]), float(centres[i2])))
+        else:
+            r0 = big_r0 = float(centres[i1])
+        return np.array([r0, big_r0, center0[0], center0[1]])
+
+    def _fit_two_circles(self, pts: np.ndarray, pol: np.ndarray, center0: tuple[float, float]):
+        """Seed on one polarity (radial histogram, then a gated fit), gate, final fit on all events."""
+        c = self.config
+        seed_pts = pts
+        if c.seed_polarity:
+            sel = pol == np.sign(c.seed_polarity)
+            if sel.sum() >= c.min_fit_events:
+                seed_pts = pts[sel]
+        init = None
+        for _ in range(2):  # histogram about the centroid, then about the seed fit's centre
+            init = self._seed(seed_pts, center0 if init is None else (init[2], init[3]))
+            if init is None:
+                break
+            d = np.hypot(seed_pts[:, 0] - init[2], seed_pts[:, 1] - init[3])
+            keep = (d >= init[0] - c.bore_gate_px) & (d <= init[1] + c.outer_gate_px)
+            if keep.sum() < c.min_fit_events:
+                break
+            if init[1] - init[0] < 1e-6:
+                cf = fit_circle(seed_pts[keep], loss="huber", residual=c.residual, init=init[1:])
+                init = np.array([cf.R_px, cf.R_px, cf.h_px, cf.k_px])
+            else:
+                sf = fit_concentric_circles(seed_pts[keep], loss="huber", residual=c.residual, init=init)
+                init = sf.params
+        if init is None:
+            init = np.array([1.0, 1.0, center0[0], center0[1]])
+        d = np.hypot(pts[:, 0] - init[2], pts[:, 1] - init[3])
+        keep = (d >= init[0] - c.bore_gate_px) & (d <= init[1] + c.outer_gate_px)
+        if c.fit_polarity:
+            keep &= pol == np.sign(c.fit_polarity)
+        gated = pts[keep] if keep.sum() >= c.min_fit_events else pts
+        if init[1] - init[0] < 0.5:  # one edge: let the two-circle fit find out, from a split ring
+            init = np.array([init[0] - 0.5, init[1] + 0.5, init[2], init[3]])
+        fit = fit_concentric_circles(gated, loss=c.loss, residual=c.residual, delta=c.delta, init=init)
+        return fit, gated
+
+    def _measure(self, rep: HoleReport) -> HoleResult:
+        c = self.config
+        cam = self.camera
+        pts, pol, t0, tw = self._merged_points(rep)
+        flags: list[str] = []
+        dist = float(rep.best[0].distance_to_principal_px)
+        if dist > c.max_fit_distance_px:
+            flags.append("off_axis")
+        if rep.n_batches < 2:
+            flags.append("single_batch")
+        nan = float("nan")
+        common = dict(
+            hole_number=rep.hole_number,
+            t_ref_us=int(t0),
+            t_closest_us=float(rep.t_closest_us),
+            n_batches=rep.n_batches,
+            n_fit_batches=len(rep.best),
+            t_window_us=tw,
+            distance_to_principal_px=dist,
+            end_reason=rep.end_reason,
+        )
+        if pts.shape[0] < max(c.min_fit_events, 4):
+            flags.append("few_events")
+            ob = rep.best[0]
+            return HoleResult(
+                is_countersink=False, center_px=(ob.x_px, ob.y_px), r_px=nan, R_px=nan, r_mm=nan,
+                R_mm=nan, depth_mm=nan, depth_paper_mm=nan, residual_rms_px=nan, inlier_ratio=nan,
+                n_events=int(pts.shape[0]), edge_coverage_inner=nan, edge_coverage_outer=nan, n_inner=0,
+                n_outer=0, param_std_px=(nan,) * 4, fit_ok=False, flags=tuple(flags), **common,
+            )  # fmt: skip
+        ob0 = rep.best[0]
+        fit, pts = self._fit_two_circles(pts, pol, (ob0.x_px, ob0.y_px))
+        n = pts.shape[0]
+        two_edges = (
+            fit.R_px - fit.r_px >= c.min_edge_separation_px
+            and min(fit.n_inner, fit.n_outer) >= c.min_edge_fraction * n
+            and min(fit.edge_coverage_inner, fit.edge_coverage_outer) >= c.min_edge_coverage
+        )
+        if two_edges:
+            de = estimate_depth(
+                fit.r_px, fit.R_px, focal_px=cam.focal_px, standoff_mm=self.standoff_mm,
+                angle_deg=c.angle_deg, perspective=c.perspective_depth,
+            )  # fmt: skip
+            if not fit.converged:
+                flags.append("not_converged")
+            return HoleResult(
+                is_countersink=True, center_px=(fit.h_px, fit.k_px), r_px=fit.r_px, R_px=fit.R_px,
+                r_mm=de.r_mm, R_mm=de.R_mm, depth_mm=de.depth_mm, depth_paper_mm=de.depth_paper_mm,
+                residual_rms_px=fit.residual_rms_px, inlier_ratio=fit.inlier_ratio, n_events=n,
+                edge_coverage_inner=fit.edge_coverage_inner, edge_coverage_outer=fit.edge_coverage_outer,
+                n_inner=fit.n_inner, n_outer=fit.n_outer, param_std_px=tuple(fit.param_std_px),
+                fit_ok=bool(fit.converged), flags=tuple(flags), **common,
+            )  # fmt: skip
+        # One edge: a plain (pilot) hole. Fit the outermost edge with a single circle started
+        # at the concentric fit's outer circle.
+        cf = fit_circle(pts, loss=c.loss, residual=c.residual, delta=c.delta, init=(fit.R_px, fit.h_px, fit.k_px))
+        if not cf.converged:
+            flags.append("not_converged")
+        if cf.edge_coverage < c.min_edge_coverage:
+            flags.append("low_coverage")
+        big_r_mm = cf.R_px * self.standoff_mm / cam.focal_px
+        sr, sh, sk = cf.param_std_px
+        return HoleResult(
+            is_countersink=False, center_px=(cf.h_px, cf.k_px), r_px=cf.R_px, R_px=cf.R_px, r_mm=big_r_mm,
+            R_mm=big_r_mm, depth_mm=0.0, depth_paper_mm=0.0, residual_rms_px=cf.residual_rms_px,
+            inlier_ratio=cf.inlier_ratio, n_events=n, edge_coverage_inner=nan,
+            edge_coverage_outer=cf.edge_coverage, n_inner=0, n_outer=n, param_std_px=(sr, sr, sh, sk),
+            fit_ok=bool(cf.converged), flags=tuple(flags), **common,
+        )  # fmt: skip
+
+
+def inspect_events(
+    events: np.ndarray | Iterable[np.ndarray],
+    camera: CameraIntrinsics,
+    velocity_camera_m_s,
+    standoff_mm: float,
+    config: InspectionConfig | None = None,
+) -> list[HoleResult]:
+    """Run the full pipeline on one sweep; returns one :class:`HoleResult` per hole, in sweep order.
+
+    Parameters
+    ----------
+    events : numpy.ndarray or iterable of numpy.ndarray
+        Time-sorted events (:data:`countersink.events.EVENT_DTYPE`), whole or as packets.
+    camera : CameraIntrinsics
+    velocity_camera_m_s : array_like
+        Camera velocity in its own frame, m/s.
+    standoff_mm : float
+        Camera centre to the panel, mm.
+    config : InspectionConfig, optional
+    """
+    insp = SweepInspector(camera, velocity_camera_m_s, standoff_mm, config)
+    if isinstance(events, np.ndarray):
+        events = [events]
+    for pkt in events:
+        insp.feed(pkt)
+    insp.finish()
+    return sorted(insp.results, key=lambda r: r.hole_number)
+
+
+def depth_sensitivity_note(camera: CameraIntrinsics, standoff_mm: float, angle_deg: float = 100.0) -> float:
+    """mm of depth per px of ``R - r`` error at this geometry (``Z / (F tan(phi/2))``)."""
+    return standoff_mm / (camera.focal_px * math.tan(math.radians(angle_deg) / 2.0))

@@ -1,0 +1,125 @@
+"""End-to-end test of the per-sweep pipeline on a short simulated sweep (ground truth only scores)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from countersink.pipeline import HoleResult, InspectionConfig, SweepInspector, inspect_events
+from countersink.simulation import Appearance, SweepConfig, simulate_sweep
+from countersink.workpiece import load_workpiece
+
+# Measured on this sweep (workpiece A, 0.5 m/s, 60 mm, seed 1) when the bound was set: perspective-
+# corrected depth errors +0.001 and +0.008 mm on the two countersinks that cross the principal point,
+# the paper's formula +0.014 / +0.020 mm. The bound is the paper's reported precision, 0.025 mm.
+DEPTH_TOL_MM = 0.025
+
+
+@pytest.fixture(scope="module")
+def sweep():
+    return simulate_sweep(
+        SweepConfig(
+            workpiece=load_workpiece("A"), speed_m_s=0.5, x_start_mm=0, length_mm=60,
+            appearance=Appearance(texture_size_texels=512), seed=1,
+        )  # fmt: skip
+    )
+
+
+def _run(sweep, **kw):
+    md = sweep.metadata
+    return inspect_events(
+        sweep.events, md.camera, md.sweep.velocity_camera_m_s, md.sweep.standoff_mm, InspectionConfig(**kw)
+    )
+
+
+def _match(results, sweep):
+    """Pairs (result, hole) by principal-point crossing time, each hole and result used once."""
+    md = sweep.metadata
+    cam = md.camera
+    flow_x = -cam.focal_px * md.sweep.velocity_camera_m_s[0] * 1000.0 / md.sweep.standoff_mm
+    holes = [h for h in sweep.ground_truth["holes"] if h["t_in_view_us"] is not None]
+    t_cross = [h["t_center_us"] + (cam.cx_px - h["center_px"][0]) / flow_x * 1e6 for h in holes]
+    tol_us = 0.25 * float(np.min(np.diff(sorted(t_cross))))
+    matched = {}
+    unmatched = []
+    for r in results:
+        dt = np.abs(np.array(t_cross) - r.t_closest_us)
+        j = int(np.argmin(dt))
+        if dt[j] > tol_us:
+            unmatched.append(r)
+        else:
+            matched.setdefault(holes[j]["hole_id"], []).append((r, holes[j]))
+    return holes, matched, unmatched
+
+
+@pytest.fixture(scope="module")
+def results(sweep):
+    return _run(sweep)
+
+
+def test_every_crossing_countersink_detected_once_no_duplicates(sweep, results):
+    holes, matched, unmatched = _match(results, sweep)
+    assert unmatched == []
+    assert all(len(v) == 1 for v in matched.values()), {k: len(v) for k, v in matched.items()}
+    crossing = [h for h in holes if h["t_covers_principal_point_us"] is not None]
+    assert len(crossing) == 3  # G01-L, G01-P, G01-R
+    for h in crossing:
+        assert h["hole_id"] in matched
+        r, _ = matched[h["hole_id"]][0]
+        assert r.is_countersink == h["countersunk"]
+        assert r.fit_ok and not r.flags
+    assert [r.hole_number for r in results] == list(range(1, len(results) + 1))
+    assert [r.t_closest_us for r in results] == sorted(r.t_closest_us for r in results)
+
+
+def test_depth_and_radii_of_crossing_countersinks(sweep, results):
+    _, matched, _ = _match(results, sweep)
+    n = 0
+    for pairs in matched.values():
+        r, h = pairs[0]
+        if not (h["countersunk"] and h["t_covers_principal_point_us"] is not None):
+            continue
+        n += 1
+        assert abs(r.depth_mm - h["depth_mm"]) < DEPTH_TOL_MM
+        assert abs(r.R_px - h["outer_radius_px"]) < 0.3
+        assert abs(r.r_px - h["inner_radius_px"]) < 0.4
+        # the paper's formula over-estimates by ~Z' r / ((Z + Z') tan(phi/2)) = 0.012 mm here
+        assert 0.005 < r.depth_paper_mm - r.depth_mm < 0.02
+        assert r.residual_rms_px < 0.6 and r.inlier_ratio > 0.8
+        assert min(r.edge_coverage_inner, r.edge_coverage_outer) >= 0.5
+        assert r.distance_to_principal_px < 10.0 and r.n_fit_batches == 3 and r.n_events > 1000
+        assert r.t_window_us[0] <= r.t_ref_us < r.t_window_us[1]
+    assert n == 2
+
+
+def test_pilot_hole_reported_as_plain_hole(sweep, results):
+    _, matched, _ = _match(results, sweep)
+    (r, h), = matched["A-G01-P"]
+    assert not r.is_countersink
+    assert r.depth_mm == 0.0 and r.r_px == r.R_px
+    assert abs(r.R_px - h["outer_radius_px"]) < 0.5
+    assert isinstance(r.to_dict()["center_px"], list)
+
+
+def test_streaming_packets_give_the_same_results(sweep, results):
+    md = sweep.metadata
+    insp = SweepInspector(md.camera, md.sweep.velocity_camera_m_s, md.sweep.standoff_mm)
+    rng = np.random.default_rng(0)
+    cuts = np.sort(rng.integers(0, sweep.events.shape[0], 40))
+    streamed: list[HoleResult] = []
+    for pkt in np.split(sweep.events, cuts):
+        streamed += insp.feed(pkt)
+    streamed += insp.finish()
+    assert insp.finish() == []
+    assert [(r.hole_number, r.depth_mm, r.center_px) for r in sorted(streamed, key=lambda r: r.hole_number)] == [
+        (r.hole_number, r.depth_mm, r.center_px) for r in results
+    ]
+    with pytest.raises(RuntimeError):
+        insp.feed(sweep.events[:10])
+
+
+def test_config_validation():
+    with pytest.raises(ValueError):
+        InspectionConfig(batch_events=10)
+    with pytest.raises(ValueError):
+        InspectionConfig(fit_batches=0)
