@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -401,7 +402,7 @@ def test_garbage_and_truncated_aedat4(tmp_path):
         open_reader(garbage)
     header_only = tmp_path / "header.aedat4"
     header_only.write_bytes(b"#!AER-DAT4.0\r\n")
-    with pytest.raises(RecordingError, match=r"header\.aedat4: truncated or corrupt AEDAT4") as info:
+    with pytest.raises(RecordingError, match=r"header\.aedat4: truncated AEDAT4 header") as info:
         open_reader(header_only)
     assert "Stacktrace" not in str(info.value) and "/project/" not in str(info.value)
 
@@ -412,6 +413,53 @@ def test_truncated_real_aedat4(tmp_path):
     path.write_bytes(data[: len(data) // 2])
     with pytest.raises(RecordingError, match=r"cut\.aedat4: .*(truncated|corrupt)"):
         read_events(path)
+
+
+def read_in_child(path: Path) -> str:
+    """Read a recording in a child process; returns the RecordingError message ('' if it read fine).
+
+    dv-processing 2.0 loops forever on damaged LZ4 packets, so the reader checks them first; running the
+    read in a child makes a regression fail the test instead of hanging the suite.
+    """
+    code = (
+        "import sys\nfrom countersink.io import read_events, RecordingError\n"
+        "try:\n    read_events(sys.argv[1])\nexcept RecordingError as exc:\n    print(exc)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip()
+
+
+def test_damaged_aedat4_packet_raises_instead_of_hanging(tmp_path, events, metadata):
+    path = tmp_path / "damaged.aedat4"
+    write_events(path, events, metadata)
+    raw = bytearray(path.read_bytes())
+    (header_len,) = np.frombuffer(raw[14:18], "<u4")
+    first_payload = 14 + 4 + int(header_len) + 8
+    raw[first_payload : first_payload + 4] = bytes(4)  # the LZ4 frame magic of packet 0
+    path.write_bytes(bytes(raw))
+    message = read_in_child(path)
+    assert re.search(r"damaged\.aedat4: packet 0 at byte \d+ \(stream 0\): damaged LZ4 data", message)
+
+
+def test_damaged_real_aedat4_raises_instead_of_hanging(tmp_path):
+    raw = bytearray(real_file("dvxplorer_sample.aedat4").read_bytes())
+    raw[400_000:400_400] = bytes(400)  # dv-processing alone spins forever on this file
+    path = tmp_path / "damaged.aedat4"
+    path.write_bytes(bytes(raw))
+    message = read_in_child(path)
+    assert re.search(r"damaged\.aedat4: packet \d+ at byte \d+ \(stream 0\): damaged LZ4", message)
+
+
+@pytest.mark.parametrize("compression", ["zstd", "none"])
+def test_aedat4_other_compressions(tmp_path, events, metadata, compression):
+    path = tmp_path / f"{compression}.aedat4"
+    write_events(path, events, metadata, compression=compression)
+    back, md = read_events(path)
+    assert_events_equal(back, events)
+    assert md == metadata
 
 
 def test_numpy_containers_bad_files(tmp_path, events, metadata):

@@ -5,19 +5,28 @@ triggers) are ignored. The sensor size is the event stream's resolution; the sen
 recording's camera name.
 
 Writing uses ``dv.io.MonoCameraWriter`` with ``EventOnlyConfig`` (LZ4 compression by default). Our full
-metadata JSON travels *inside* the file, as the custom event-stream attribute ``countersink-metadata``
-(dv-processing's ``Config.addStreamMetadata``), which DV and dv-processing carry along and ignore. No
-sidecar is written.
+metadata JSON travels *inside* the file, as the custom attribute ``countersink-metadata`` of the event
+stream's ``info`` node (dv-processing's ``Config.addStreamMetadata``); dv-processing returns it from
+``getStreamMetadata`` and other AEDAT4 readers (faery) ignore it. No sidecar is written.
+
+dv-processing 2.0 spins forever inside ``LZ4F_decompress`` when a packet's compressed bytes are damaged
+(checked: any zeroed or randomised 400-byte run inside a packet of the real DVXplorer sample). So before
+dv-processing reads a packet, :class:`_PacketGuard` walks the container itself and decompresses the packet
+with python-lz4 / zstandard, which fail cleanly; a damaged file then raises :class:`RecordingError` naming
+the packet and byte offset instead of hanging.
 
 dv-processing keeps events time-ordered, so the writer refuses batches whose timestamps go backwards.
-Its Python binding has no numpy-to-EventStore conversion, so events are pushed one by one (about 3 M
+Its Python binding has no numpy-to-EventStore conversion, so events are pushed one by one (about 1.5 M
 events/s); reading is vectorised.
 """
 
 from __future__ import annotations
 
 import re
+import struct
+import xml.etree.ElementTree as ET
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 
@@ -34,8 +43,8 @@ from countersink.io.base import (
 from countersink.metadata import RecordingMetadata
 
 _STREAM = "events"
-# Events per AEDAT4 packet when writing; DV itself writes packets of a few thousand events and its viewer
-# handles those best, while much smaller packets waste header space.
+# Events per AEDAT4 packet when writing (about 1 MB before compression): bounds what a reader must
+# decompress at once without wasting space on packet headers.
 _PACKET_EVENTS = 65536
 _MAX_COORD = np.iinfo(np.int16).max  # dv stores x, y as int16
 
@@ -55,6 +64,157 @@ def dv_message(exc: BaseException) -> str:
     # The first line is often "/project/include/...hpp(313): void dv::io::...()"; skip such lines.
     lines = [ln for ln in lines if not re.match(r"^/\S+\(\d+\):", ln)] or lines
     return " ".join(lines)[:300] or type(exc).__name__
+
+
+_MAGIC = b"#!AER-DAT4.0\r\n"
+# What pybind11 turns dv-processing's C++ exceptions into (std::runtime_error, out_of_range, bad_alloc...).
+_DV_ERRORS = (RuntimeError, IndexError, OverflowError, MemoryError)
+_COMPRESSION_NAMES = {0: "NONE", 1: "LZ4", 2: "LZ4_HIGH", 3: "ZSTD", 4: "ZSTD_HIGH"}
+
+
+def _flatbuffer_table(buf: bytes) -> tuple[int, list[int]]:
+    """Root table position and field offsets of a flatbuffer (enough to read scalar fields)."""
+    (root,) = struct.unpack_from("<I", buf, 0)
+    (vtable_rel,) = struct.unpack_from("<i", buf, root)
+    vtable = root - vtable_rel
+    vtable_len, _ = struct.unpack_from("<HH", buf, vtable)
+    n_fields = max(0, (vtable_len - 4) // 2)
+    return root, [struct.unpack_from("<H", buf, vtable + 4 + 2 * i)[0] for i in range(n_fields)]
+
+
+class _PacketGuard:
+    """Decompresses AEDAT4 packets in file order ahead of dv-processing, so that damage raises, not hangs.
+
+    Container layout (AEDAT 4.0): the 14-byte version line, a uint32 length, the ``IOHeader`` flatbuffer
+    (compression, position of the file data table, XML description of the streams), then packets of
+    ``int32 stream id, uint32 size, size compressed bytes`` up to the data table, which runs to the end.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._fh = open(path, "rb")  # closed in close()
+        try:
+            self._read_header()
+        except (struct.error, UnicodeDecodeError, IndexError) as exc:
+            self._fh.close()
+            raise RecordingError(f"{path}: corrupt AEDAT4 header ({exc})") from None
+        except RecordingError:
+            self._fh.close()
+            raise
+        self._events_seen = 0  # packets of the event stream verified so far
+        self._done = False
+        self._packet_index = 0
+        self._check_table()
+
+    def _read_header(self) -> None:
+        fh = self._fh
+        if fh.read(len(_MAGIC)) != _MAGIC:
+            raise RecordingError(f"{self.path}: not an AEDAT 4.0 file (bad version line)")
+        prefix = fh.read(4)
+        if len(prefix) < 4:
+            raise RecordingError(f"{self.path}: truncated AEDAT4 header")
+        (length,) = struct.unpack("<I", prefix)
+        header = fh.read(length)
+        if len(header) != length:
+            raise RecordingError(f"{self.path}: truncated AEDAT4 header")
+        root, fields = _flatbuffer_table(header)
+        self.compression = struct.unpack_from("<i", header, root + fields[0])[0] if fields[0] else 0
+        if self.compression not in _COMPRESSION_NAMES:
+            raise RecordingError(f"{self.path}: unknown AEDAT4 compression {self.compression}")
+        has_table = len(fields) > 1 and fields[1]
+        self.table_position = struct.unpack_from("<q", header, root + fields[1])[0] if has_table else -1
+        self.events_stream_id: int | None = None
+        if len(fields) > 2 and fields[2]:
+            (rel,) = struct.unpack_from("<I", header, root + fields[2])
+            start = root + fields[2] + rel
+            (n,) = struct.unpack_from("<I", header, start)
+            self.events_stream_id = self._stream_id(header[start + 4 : start + 4 + n].decode("utf-8"))
+        self._data_start = len(_MAGIC) + 4 + length
+        self._pos = self._data_start
+        self._size = self.path.stat().st_size
+        if self.table_position >= 0 and not self._data_start <= self.table_position <= self._size:
+            raise RecordingError(
+                f"{self.path}: AEDAT4 header puts the data table at byte {self.table_position}, "
+                f"but the file has {self._size} bytes (truncated)"
+            )
+
+    @staticmethod
+    def _stream_id(xml: str) -> int | None:
+        """ID of the stream dv-processing calls ``events`` (None where the description does not say)."""
+        try:
+            root = ET.fromstring(xml)
+        except ET.ParseError:
+            return None
+        for node in root.iter("node"):
+            attrs = {a.get("key"): a.text for a in node.findall("attr")}
+            if attrs.get("originalOutputName") == _STREAM and (node.get("name") or "").isdigit():
+                return int(node.get("name"))
+        return None
+
+    def _decompress(self, payload: bytes, what: str) -> None:
+        name = _COMPRESSION_NAMES[self.compression]
+        if name == "NONE":
+            return
+        try:
+            if name.startswith("LZ4"):
+                import lz4.frame
+
+                lz4.frame.decompress(payload)
+            else:
+                import zstandard
+
+                dec = zstandard.ZstdDecompressor().decompressobj()
+                dec.decompress(payload)
+                if not dec.eof:
+                    raise ValueError("incomplete zstd frame")
+        except ImportError as exc:  # pragma: no cover - lz4 and zstandard are installed with mcap
+            raise RecordingError(f"{self.path}: checking AEDAT4 packets needs {exc.name}") from None
+        except Exception as exc:  # python-lz4 raises RuntimeError, zstandard ZstdError: both mean damage
+            raise RecordingError(f"{self.path}: {what}: damaged {name} data ({exc})") from None
+
+    def _check_table(self) -> None:
+        if self.table_position < 0:
+            return
+        self._fh.seek(self.table_position)
+        self._decompress(self._fh.read(), f"file data table at byte {self.table_position}")
+        self._fh.seek(self._pos)
+
+    def _next_packet(self) -> bool:
+        """Verify the next packet; False at the end of the packets."""
+        end = self.table_position if self.table_position >= 0 else self._size
+        if self._pos >= end:
+            if self._pos > end:
+                raise RecordingError(f"{self.path}: packets overrun the data table at byte {end}")
+            return False
+        fh = self._fh
+        fh.seek(self._pos)
+        head = fh.read(8)
+        what = f"packet {self._packet_index} at byte {self._pos}"
+        if len(head) < 8:
+            raise RecordingError(f"{self.path}: {what}: truncated packet header")
+        stream_id, size = struct.unpack("<iI", head)
+        if self._pos + 8 + size > end:
+            raise RecordingError(
+                f"{self.path}: {what}: {size} bytes run past byte {end} (truncated or corrupt)"
+            )
+        self._decompress(fh.read(size), f"{what} (stream {stream_id})")
+        self._pos += 8 + size
+        self._packet_index += 1
+        if self.events_stream_id is None or stream_id == self.events_stream_id:
+            self._events_seen += 1
+        return True
+
+    def ensure(self, n_event_packets: int) -> None:
+        """Make sure the first ``n_event_packets`` event-stream packets (and all before them) decompress.
+
+        Where the stream ID is unknown every packet counts, which only makes the check run further ahead.
+        """
+        while not self._done and self._events_seen < n_event_packets:
+            if not self._next_packet():
+                self._done = True
+
+    def close(self) -> None:
+        self._fh.close()
 
 
 class Aedat4Reader(EventReader):
@@ -92,6 +252,16 @@ class Aedat4Reader(EventReader):
                 f"starts with {version[:12]!r}" if magic.startswith(b"#!AER-DAT") else "no '#!AER-DAT4' line"
             )
             raise RecordingError(f"{where}: not an AEDAT4 file ({detail})")
+        # dv-processing decompresses the data table when it opens the file: check it first.
+        self._guard = _PacketGuard(self.path)
+        try:
+            self.metadata = self._open(dv, where, width, height)
+        except BaseException:
+            self._guard.close()
+            self._rec = None
+            raise
+
+    def _open(self, dv, where: str, width: int | None, height: int | None) -> RecordingMetadata:
         try:
             self._rec = dv.io.MonoCameraRecording(str(self.path))
             has_events = self._rec.isEventStreamAvailable(_STREAM)
@@ -99,34 +269,38 @@ class Aedat4Reader(EventReader):
             camera = self._rec.getCameraName()
             stream_md = dict(self._rec.getStreamMetadata(_STREAM)) if has_events else {}
             time_range = self._rec.getTimeRange() if has_events else None
-        except RuntimeError as exc:
+        except _DV_ERRORS as exc:
             raise RecordingError(f"{where}: truncated or corrupt AEDAT4 file ({dv_message(exc)})") from None
         if not has_events:
             raise RecordingError(f"{where}: AEDAT4 file has no '{_STREAM}' event stream")
         if time_range is not None:
             self.time_range_us = (int(time_range[0]), int(time_range[1]))
         if METADATA_KEY in stream_md:
-            md = metadata_from_json(stream_md[METADATA_KEY], where=f"{where} stream attribute {METADATA_KEY}")
+            md = metadata_from_json(stream_md[METADATA_KEY], where=f"{where}: attribute {METADATA_KEY}")
             if resolution is not None and tuple(resolution) != (md.width_px, md.height_px):
                 raise RecordingError(
                     f"{where}: stored metadata says {md.width_px}x{md.height_px} but the event stream "
                     f"resolution is {resolution[0]}x{resolution[1]}"
                 )
-        elif resolution is not None:
-            md = RecordingMetadata(width_px=int(resolution[0]), height_px=int(resolution[1]), sensor=camera)
-        elif width is not None and height is not None:
-            md = RecordingMetadata(width_px=int(width), height_px=int(height), sensor=camera)
-        else:
-            raise RecordingError(f"{where}: event stream has no resolution; pass width= and height=")
-        self.metadata = md
+            return md
+        if resolution is not None:
+            return RecordingMetadata(width_px=int(resolution[0]), height_px=int(resolution[1]), sensor=camera)
+        if width is not None and height is not None:
+            return RecordingMetadata(width_px=int(width), height_px=int(height), sensor=camera)
+        raise RecordingError(f"{where}: event stream has no resolution; pass width= and height=")
 
     def _batches(self) -> Iterator[np.ndarray]:
         where = str(self.path)
         rec = self._rec
         offset = 0
+        calls = 0
         try:
             rec.resetSequentialRead()
             while True:
+                # dv returns one packet per call; keeping the check one packet further ahead also covers a
+                # call that spans two.
+                self._guard.ensure(calls + 2)
+                calls += 1
                 store = rec.getNextEventBatch(_STREAM)
                 if store is None:
                     return
@@ -138,7 +312,7 @@ class Aedat4Reader(EventReader):
                 )
                 offset += batch.size
                 yield batch
-        except RuntimeError as exc:
+        except _DV_ERRORS as exc:
             raise RecordingError(
                 f"{where}: corrupt AEDAT4 data after event {offset} ({dv_message(exc)})"
             ) from None
@@ -146,6 +320,7 @@ class Aedat4Reader(EventReader):
     def close(self) -> None:
         # dv-processing closes the file when the recording object is destroyed.
         self._rec = None
+        self._guard.close()
 
 
 class Aedat4Writer(EventWriter):
@@ -183,7 +358,7 @@ class Aedat4Writer(EventWriter):
             )
             config.addStreamMetadata(_STREAM, (METADATA_KEY, metadata.to_json()))
             self._writer = dv.io.MonoCameraWriter(str(self._tmp_path), config)
-        except RuntimeError as exc:
+        except _DV_ERRORS as exc:
             raise RecordingError(f"{self.path}: cannot create AEDAT4 file ({dv_message(exc)})") from None
         self._dv = dv
 
@@ -204,7 +379,7 @@ class Aedat4Writer(EventWriter):
                 push(ev)
             try:
                 self._writer.writeEvents(store, _STREAM)
-            except RuntimeError as exc:
+            except _DV_ERRORS as exc:
                 raise RecordingError(
                     f"{self.path}: dv-processing refused the events ({dv_message(exc)})"
                 ) from None

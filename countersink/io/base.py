@@ -117,12 +117,16 @@ def assemble(t, x, y, p, *, where: str, offset: int = 0) -> np.ndarray:
 def rechunk(batches: Iterable[np.ndarray], chunk_size: int) -> Iterator[np.ndarray]:
     """Regroup a stream of batches of any size into batches of exactly ``chunk_size`` (the last may be short).
 
-    Vendor libraries hand out packets of their own size (dv-processing: about a thousand events, faery:
-    tens of thousands); callers asked for ``chunk_size``.
+    Vendor libraries hand out packets of their own size (dv-processing: one AEDAT4 packet, faery: one
+    64 KiB read); callers asked for ``chunk_size``. Partial pieces are copied so that a yielded batch never
+    pins a larger source array in memory.
     """
     pending: list[np.ndarray] = []
     n_pending = 0
     for batch in batches:
+        if not pending and batch.size == chunk_size:
+            yield batch  # the common case for readers that already slice by chunk_size
+            continue
         while batch.size:
             take = min(chunk_size - n_pending, batch.size)
             pending.append(batch[:take])
@@ -138,9 +142,15 @@ def rechunk(batches: Iterable[np.ndarray], chunk_size: int) -> Iterator[np.ndarr
 def metadata_from_json(text: str, where: str) -> RecordingMetadata:
     """Parse our metadata JSON, with a :class:`RecordingError` naming the file when it is malformed."""
     try:
-        return RecordingMetadata.from_json(text, where=where)
+        md = RecordingMetadata.from_json(text, where=where)
     except ConfigError as exc:
         raise RecordingError(f"{exc} (metadata stored in the file)") from None
+    except (TypeError, ValueError, AttributeError, KeyError) as exc:
+        # Valid JSON of the wrong shape (a list, a string where a number belongs) gets past from_json.
+        raise RecordingError(f"{where}: stored metadata is malformed ({type(exc).__name__}: {exc})") from None
+    if md.width_px <= 0 or md.height_px <= 0:
+        raise RecordingError(f"{where}: stored sensor size {md.width_px}x{md.height_px} is not positive")
+    return md
 
 
 def fallback_metadata(

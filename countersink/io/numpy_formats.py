@@ -21,6 +21,7 @@ import shutil
 import struct
 import tempfile
 import zipfile
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
@@ -47,6 +48,8 @@ _FIELD_ALIASES = {
     "p": ("p", "polarity", "on"),
 }
 _COLUMNS = ("t", "x", "y", "p")
+# What reading a damaged zip member raises: bad CRC, broken deflate stream, short file.
+_ZIP_ERRORS = (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError)
 _MAGIC = b"\x93NUMPY\x01\x00"
 # Header room for any event count up to 10**19 - 1; fixed so the count can be patched in place.
 _COUNT_DIGITS = 19
@@ -107,7 +110,7 @@ class NpyReader(EventReader):
             raise RecordingError(f"{where}: not a .npy file (no NUMPY magic)")
         try:
             self._array = np.load(self.path, mmap_mode="r", allow_pickle=False)
-        except (ValueError, OSError, EOFError) as exc:
+        except Exception as exc:  # ValueError, SyntaxError, tokenize.TokenError, OSError... from the header
             # np.load reports a short file as an mmap length error; say what it means.
             raise RecordingError(f"{where}: truncated or corrupt .npy ({exc})") from None
         if self._array.ndim != 1:
@@ -193,8 +196,8 @@ def _read_member_header(fp: IO[bytes], where: str) -> tuple[int, np.dtype]:
             shape, fortran, dtype = np.lib.format.read_array_header_1_0(fp)
         else:
             shape, fortran, dtype = np.lib.format.read_array_header_2_0(fp)
-    except (ValueError, SyntaxError, EOFError) as exc:
-        raise RecordingError(f"{where}: not a valid .npy member ({exc})") from None
+    except Exception as exc:  # numpy parses the header with tokenize/ast, which raise many kinds
+        raise RecordingError(f"{where}: not a valid .npy member ({type(exc).__name__}: {exc})") from None
     if len(shape) != 1 or fortran or dtype.hasobject:
         raise RecordingError(f"{where}: expected a 1-D numeric array, got shape {shape} dtype {dtype}")
     return int(shape[0]), dtype
@@ -227,12 +230,18 @@ class NpzReader(EventReader):
         where = str(self.path)
         try:
             self._zip = zipfile.ZipFile(self.path)
-        except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        except _ZIP_ERRORS as exc:
             raise RecordingError(f"{where}: not a readable .npz/zip archive ({exc})") from None
+        try:
+            self._open(where, width, height)
+        except BaseException:
+            self._zip.close()
+            raise
+
+    def _open(self, where: str, width: int | None, height: int | None) -> None:
         names = set(self._zip.namelist())
         missing = [c for c in _COLUMNS if f"{c}.npy" not in names]
         if missing:
-            self._zip.close()
             raise RecordingError(f"{where}: .npz lacks member(s) {', '.join(missing)} (needs t, x, y, p)")
         counts = {}
         self._dtypes = {}
@@ -240,15 +249,13 @@ class NpzReader(EventReader):
             with self._open_member(column) as fp:
                 counts[column], self._dtypes[column] = _read_member_header(fp, f"{where}[{column}]")
         if len(set(counts.values())) != 1:
-            self._zip.close()
             raise RecordingError(f"{where}: members t, x, y, p have different lengths {counts}")
         self.n_events = counts["t"]
         if "metadata.npy" in names:
             try:
                 with self._open_member("metadata") as fp:
                     text = np.lib.format.read_array(fp, allow_pickle=False)
-            except (ValueError, OSError, zipfile.BadZipFile) as exc:
-                self._zip.close()
+            except Exception as exc:  # damaged zip member or .npy header (see _read_member_header)
                 raise RecordingError(f"{where}: unreadable metadata member ({exc})") from None
             self.metadata = metadata_from_json(str(text), where=f"{where}[metadata]")
         else:
@@ -257,7 +264,7 @@ class NpzReader(EventReader):
     def _open_member(self, column: str) -> IO[bytes]:
         try:
             return self._zip.open(f"{column}.npy")
-        except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        except _ZIP_ERRORS as exc:
             raise RecordingError(f"{self.path}: cannot open member {column} ({exc})") from None
 
     def _batches(self) -> Iterator[np.ndarray]:
@@ -273,8 +280,7 @@ class NpzReader(EventReader):
                     dtype = self._dtypes[column]
                     try:
                         buf = fp.read(n * dtype.itemsize)
-                    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
-                        # zipfile raises on a bad CRC or a broken deflate stream.
+                    except _ZIP_ERRORS as exc:
                         raise RecordingError(f"{where}: corrupt member {column} ({exc})") from None
                     if len(buf) != n * dtype.itemsize:
                         raise RecordingError(f"{where}: member {column} is truncated at event {start}")

@@ -71,6 +71,14 @@ class TextReader(EventReader):
             self._fh = open(self.path, "rb")  # kept open for streaming; closed in close()
         except OSError as exc:
             raise RecordingError(f"{self.path}: cannot open ({exc.strerror})") from None
+        try:
+            self.metadata = self._read_header(width, height)
+        except BaseException:
+            self._fh.close()
+            raise
+        self._bytes_read = 0
+
+    def _read_header(self, width: int | None, height: int | None) -> RecordingMetadata:
         metadata = None
         line_no = 0
         while True:
@@ -83,7 +91,7 @@ class TextReader(EventReader):
             comment = line.lstrip(b"#").strip()
             if comment.startswith(_METADATA_TAG):
                 text = comment[len(_METADATA_TAG) :].decode("utf-8", errors="replace").strip()
-                metadata = metadata_from_json(text, where=f"{self.path} line {line_no}")
+                metadata = metadata_from_json(text, where=f"{self.path}: line {line_no}")
         # Data starts at the first non-comment line; iteration seeks back here each time.
         self._data_offset = pos
         self._data_first_line = line_no + 1
@@ -93,8 +101,7 @@ class TextReader(EventReader):
             metadata = fallback_metadata(
                 str(self.path), width, height, what=f"the file has no '# {METADATA_KEY}:' line"
             )
-        self.metadata = metadata
-        self._bytes_read = 0
+        return metadata
 
     @property
     def bytes_read(self) -> int | None:
@@ -109,7 +116,6 @@ class TextReader(EventReader):
         self._bytes_read = self._data_offset
         first_line = self._data_first_line
         offset = 0
-        previous_t = None
         md = self.metadata
         while True:
             lines = list(itertools.islice(fh, self.chunk_size))
@@ -132,7 +138,6 @@ class TextReader(EventReader):
                 where=str(self.path),
                 offset=offset,
                 locate=locate,
-                previous_t=previous_t,
             )
             offset += events.size
             first_line += len(lines)
