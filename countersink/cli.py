@@ -117,17 +117,21 @@ def run_main_job(args: argparse.Namespace) -> int:
     print(f"simulated {len(ev):,} events in {sensor_s:.2f} s of sensor time ({len(ev) / sensor_s / 1e6:.2f} Mev/s) "
           f"in {t_sim:.1f} s; inspected in {t_inspect:.1f} s")
     truth = res.ground_truth["holes"]
+    # score only: match each result to the true hole nearest in time of closest approach; results the
+    # inspection flagged off-axis choose last, so a spurious off-axis cluster cannot take a real hole's match
     used: set[int] = set()
+    match: dict[int, dict] = {}
+    for r in sorted(results, key=lambda r: ("off_axis" in r.flags, r.hole_number)):
+        cands = [(abs(h["t_center_us"] - r.t_closest_us), i) for i, h in enumerate(truth) if i not in used]
+        dt, i = min(cands) if cands else (None, None)
+        if dt is not None and dt < 20_000:
+            used.add(i)
+            match[r.hole_number] = truth[i]
     errors = []
     print(f"{'#':>3} {'hole':<10} {'csk':>3} {'depth mm':>8} {'true mm':>8} {'error mm':>8} {'R px':>6} "
           f"{'r px':>6} flags")
     for r in results:
-        # score only: match the result to the true hole passing the principal point nearest in time
-        cands = [(abs(h["t_center_us"] - r.t_closest_us), i) for i, h in enumerate(truth) if i not in used]
-        dt, i = min(cands) if cands else (None, None)
-        h = truth[i] if dt is not None and dt < 20_000 else None
-        if h is not None:
-            used.add(i)
+        h = match.get(r.hole_number)
         err = r.depth_mm - h["depth_mm"] if (h and h["countersunk"] and r.is_countersink) else None
         if err is not None:
             errors.append(err)
