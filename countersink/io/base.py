@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import re
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from types import TracebackType
@@ -170,7 +171,7 @@ def fallback_metadata(
     return RecordingMetadata(width_px=int(width), height_px=int(height), **fields)
 
 
-class EventReader:
+class EventReader(ABC):
     """Base class of all readers: a context manager with :attr:`metadata`, iterable in batches.
 
     Parameters
@@ -224,16 +225,16 @@ class EventReader:
 
     # -- subclass interface -------------------------------------------------------------------------------
 
+    @abstractmethod
     def _batches(self) -> Iterator[np.ndarray]:
         """Yield :data:`EVENT_DTYPE` batches of any size from the start of the file."""
-        raise NotImplementedError
 
     @property
     def bytes_read(self) -> int | None:
         """Bytes of the file consumed so far, where the reader can tell (for progress bars), else None."""
         return None
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 (optional hook: readers holding no handle need nothing)
         """Release the file. Idempotent."""
 
     # -- public API ---------------------------------------------------------------------------------------
@@ -280,7 +281,7 @@ class EventReader:
         return f"<{type(self).__name__} {str(self.path)!r}{size}>"
 
 
-class EventWriter:
+class EventWriter(ABC):
     """Base class of all writers: a context manager created with a path and the metadata.
 
     Batches passed to :meth:`write` are checked against the metadata's sensor size (and, for formats that
@@ -315,14 +316,15 @@ class EventWriter:
 
     # -- subclass interface -------------------------------------------------------------------------------
 
+    @abstractmethod
     def _write(self, events: np.ndarray) -> None:
-        raise NotImplementedError
+        """Append one validated batch to the temporary file."""
 
+    @abstractmethod
     def _finish(self) -> None:
         """Flush and close the temporary file (it is then renamed onto :attr:`path`)."""
-        raise NotImplementedError
 
-    def _discard(self) -> None:
+    def _discard(self) -> None:  # noqa: B027 (optional hook: the default has nothing open to close)
         """Close the temporary file without finishing it; it is deleted afterwards."""
 
     def _extra_outputs(self) -> list[tuple[Path, Path]]:
