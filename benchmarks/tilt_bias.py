@@ -74,22 +74,38 @@ def _backward():
         sweep_module.linear_sweep = linear_sweep
 
 
-def sweep(cache: Path, wp: Workpiece, tilts, speed: float, seed: int, part_seed: int, backward: bool = False):
+def sweep_config(wp: Workpiece, tilts, speed: float, seed: int, part_seed: int, texture: bool = True) -> SweepConfig:
+    """The simulator's configuration of one sweep over the whole line (``texture=False``: no texture, no scratches)."""
+    app = Appearance(texture_size_texels=512)
+    if not texture:
+        app = Appearance(texture_size_texels=512, texture_log_std=0.0, scratch_density_per_cm2=0.0)
+    return SweepConfig(
+        workpiece=wp,
+        speed_m_s=speed,
+        seed=seed,
+        part_seed=part_seed,
+        x_start_mm=0.0,
+        length_mm=24.0 + SPACING_MM * len(wp.holes),
+        appearance=app,
+        hole_tilts=tuple((h.hole_id, t, az) for h, (t, az) in zip(wp.holes, tilts, strict=True) if t > 0),
+    )
+
+
+def sweep(
+    cache: Path,
+    wp: Workpiece,
+    tilts,
+    speed: float,
+    seed: int,
+    part_seed: int,
+    backward: bool = False,
+    texture: bool = True,
+):
     """Simulate (or load) one sweep over the whole line: events, camera velocity, standoff, truth."""
     key = f"{wp.workpiece_id}{len(wp.holes)}_v{speed:g}_s{seed}_p{part_seed}" + ("_bwd" if backward else "")
-    f = cache / f"{key}.npz"
+    f = cache / (key + ("" if texture else "_notex") + ".npz")
     if not f.exists():
-        ht = tuple((h.hole_id, t, az) for h, (t, az) in zip(wp.holes, tilts, strict=True) if t > 0)
-        cfg = SweepConfig(
-            workpiece=wp,
-            speed_m_s=speed,
-            seed=seed,
-            part_seed=part_seed,
-            x_start_mm=0.0,
-            length_mm=24.0 + SPACING_MM * len(wp.holes),
-            appearance=Appearance(texture_size_texels=512),
-            hole_tilts=ht,
-        )
+        cfg = sweep_config(wp, tilts, speed, seed, part_seed, texture)
         with _backward() if backward else contextlib.nullcontext():
             sw = simulate_sweep(cfg)
         md = sw.metadata.sweep
