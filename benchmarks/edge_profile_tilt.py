@@ -291,6 +291,7 @@ def _corrections(sw: _Sweep, hole: dict, dvs: DvsParameters, sigma_px: float) ->
         "r": r[edge],
         "ok_rel": ok_rel[edge],
         "leading": leading[edge],
+        "row": raw_px[edge, 1] + 4096 * hole["truth"]["sweep_order"] + (1 << 20) * sw.cfg.seed,
         "shift_ref": np.einsum(
             "ij,ij->i", out["oracle: step + threshold + reference"] - out["oracle: step + pixel threshold"], n_hat
         )[edge],
@@ -308,6 +309,36 @@ def _refit(hole: dict, shift_px: np.ndarray | None, bias: TiltBias | None = None
     if bias is not None:
         k.update(sweep_bias_mm=bias.bias_mm, u_sweep_bias_mm=bias.u_bias_mm, offset_scatter_mm=bias.scatter_mm)
     return measure_axis_tilt(*a, **k)
+
+
+def _centre_fixed_radius(pts: np.ndarray, circle: np.ndarray, iters: int = 50) -> np.ndarray:
+    """Huber (MAD scale) centre of a circle of fixed radius ``circle[2]`` through ``pts``, from ``circle[:2]``, px."""
+    h, k, big_r = (float(x) for x in circle)
+    for _ in range(iters):
+        dx, dy = pts[:, 0] - h, pts[:, 1] - k
+        d = np.hypot(dx, dy)
+        res = d - big_r
+        scale = 1.4826 * np.median(np.abs(res - np.median(res))) + 1e-9
+        w = np.minimum(1.0, 1.345 * scale / np.maximum(np.abs(res), 1e-12))
+        jac = -np.column_stack([dx / d, dy / d])
+        step = np.linalg.solve((jac * w[:, None]).T @ jac, -(jac * w[:, None]).T @ res)
+        h, k = h + step[0], k + step[1]
+        if math.hypot(*step) < 1e-7:
+            break
+    return np.array([h, k])
+
+
+def _trailing_rim(hole: dict) -> np.ndarray:
+    """The raw offset (mm) with the rim's centre from its trailing half only (the pixels released on the cone, whose
+    reference the panel's texture has not moved), its radius fixed at the whole rim's: an events-only variant."""
+    pts, pol, _, flow, *_ = hole["args"]
+    pts = np.asarray(pts, dtype=np.float64)
+    circ_o, _ = _edge_circles(pts, np.asarray(pol), hole)
+    d = np.hypot(pts[:, 0] - circ_o[0], pts[:, 1] - circ_o[1])
+    cos_psi = ((pts - circ_o[:2]) / d[:, None]) @ (np.asarray(flow) / math.hypot(*flow))
+    sel = (np.abs(d - circ_o[2]) <= float(hole["kwargs"]["edge_width_px"])) & (cos_psi < 0)
+    mm_per_px = hole["kwargs"]["standoff_mm"] / hole["kwargs"]["focal_px"]
+    return hole["raw"] + (circ_o[:2] - _centre_fixed_radius(pts[sel], circ_o)) * mm_per_px
 
 
 def _calibrate(tilts: list[AxisTilt]) -> TiltBias:
@@ -359,6 +390,9 @@ def main() -> None:
         for hole in _capture(sw):
             flows.append(np.asarray(hole["args"][3], dtype=np.float64))
             results.setdefault("as shipped", []).append(hole["raw"])
+            results.setdefault("events: the rim from its trailing half, the radius fixed", []).append(
+                _trailing_rim(hole)
+            )
             dev_tilts.setdefault("as shipped", []).append(_refit(hole, None))
             for sname, sigma in sigmas.items():
                 corr = _corrections(sw, hole, dvs, sigma)
@@ -389,8 +423,11 @@ def main() -> None:
         f"{dvs.refractory_s * 1e3:g} ms refractory, against its level just outside the edge; threshold "
         f"{dvs.theta_on:g}, mismatch sd {dvs.theta_sigma:g}), and the radial shift it predicts (sigma optics):\n"
     )
-    print("| edge stretch | events | previous release on the panel | residual r: sd | 5-95 % | its shift: sd (px) |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print(
+        "| edge stretch | events | previous release on the panel | residual r: sd | 5-95 % | within a row: sd "
+        "| its shift: sd (px) |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|")
     for name, m in (
         ("rim, leading (panel -> cone)", st["rim"] & st["leading"]),
         ("rim, trailing (cone -> panel)", st["rim"] & ~st["leading"]),
@@ -398,9 +435,12 @@ def main() -> None:
         ("inner, trailing (bore -> cone)", ~st["rim"] & ~st["leading"]),
     ):
         rr = st["r"][m]
+        _, row = np.unique(st["row"][m], return_inverse=True)
+        row_mean = np.bincount(row, weights=rr) / np.bincount(row)
         print(
             f"| {name} | {m.sum()} | {st['ok_rel'][m].mean() * 100:.0f} % | {rr.std():.3f} | "
-            f"{np.percentile(rr, 5):+.3f} .. {np.percentile(rr, 95):+.3f} | {st['shift_ref'][m].std():.3f} |"
+            f"{np.percentile(rr, 5):+.3f} .. {np.percentile(rr, 95):+.3f} | {(rr - row_mean[row]).std():.3f} "
+            f"| {st['shift_ref'][m].std():.3f} |"
         )
     print()
     print("## Perpendicular holes' offset, inner centre minus rim centre (um)\n")
