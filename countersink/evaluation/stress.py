@@ -44,7 +44,7 @@ import json
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -53,11 +53,15 @@ import numpy as np
 from countersink.camera import CameraIntrinsics
 from countersink.evaluation.harness import _f, _git_commit, _versions, _write_csv
 from countersink.evaluation.scoring import score_sweep
+from countersink.measure import rig_budget_inputs
 from countersink.pipeline import HoleDetector, HoleResult, InspectionConfig, measure_candidate
+from countersink.radiance import IntensityFrame, frame_lag_cutoffs
 from countersink.scales import STATIC_EDGE_WIDTH_PX, HoleSizes
 from countersink.simulation import axes
+from countersink.simulation.aps import aps_frame
 from countersink.simulation.dvs import DvsParameters
 from countersink.simulation.sweep import SweepConfig, simulate_sweep
+from countersink.uncertainty import DEFAULT_PHOTORECEPTOR_CUTOFF_HZ
 from countersink.workpiece import Hole, Workpiece, nut_plate_line
 
 MASTER_SEED = 20261215
@@ -86,6 +90,8 @@ MIN_EDGE_SEPARATION_PX = STATIC_EDGE_WIDTH_PX
 MAX_PIXEL_SAMPLES = 6e8
 #: the issue's accuracy targets apply up to this speed (2 m/s is reported)
 TARGET_SPEED_LIMIT_M_S = 1.0
+#: the random stream of a sweep's intensity frame's noise, beside its sensor seed (:func:`sweep_frame`)
+APS_FRAME_STREAM = 1
 
 
 @dataclass(frozen=True)
@@ -360,6 +366,14 @@ class RigKnowledge:
     hole_sizes : HoleSizes
         The hole sizes a user states in the sweep file (``hole_sizes_mm``, from the drawing: largest outer
         and smallest through diameter, closest pitch, deepest countersink), mm.
+    panel_frame : IntensityFrame or None
+        A measurement of the panel's radiance: an intensity (APS) frame of the sweep, read from the pixels that
+        give the events (:mod:`countersink.radiance`); the depth budget's sensor-lag term then takes the
+        photoreceptor bandwidth at each hole's measured intensities (:func:`radiance_results`). None (default):
+        the lit panel's bandwidth, the results exactly as without the option.
+    photoreceptor_cutoff_hz : float
+        The camera's stated photoreceptor bandwidth at full intensity, Hz (what the frame's relative intensity
+        scales).
     """
 
     camera: CameraIntrinsics
@@ -368,11 +382,19 @@ class RigKnowledge:
     hole_diameter_range_mm: tuple[float, float]
     countersink_angle_deg: float
     hole_sizes: HoleSizes
+    panel_frame: IntensityFrame | None = None
+    photoreceptor_cutoff_hz: float = DEFAULT_PHOTORECEPTOR_CUTOFF_HZ
 
     @property
     def flow_x_px_s(self) -> float:
         """The commanded image flow along x, ``-F v_x / Z``, px/s (what a cell's results are scored with)."""
         return -self.camera.focal_px * self.velocity_camera_m_s[0] * 1000.0 / self.standoff_mm
+
+    @property
+    def flow_px_s(self) -> tuple[float, float]:
+        """The commanded image flow, ``-F v / Z`` along x and y, px/s."""
+        f = -self.camera.focal_px * 1000.0 / self.standoff_mm
+        return (f * self.velocity_camera_m_s[0], f * self.velocity_camera_m_s[1])
 
 
 def inspection_config(rig: RigKnowledge) -> InspectionConfig:
@@ -401,8 +423,36 @@ def inspect_timed(
         t0 = time.perf_counter()
         results.append(measure_candidate(c, rig.camera, rig.standoff_mm, config))
         fit_ms.append((time.perf_counter() - t0) * 1e3)
+    if rig.panel_frame is not None:
+        results = radiance_results(cands, results, rig, config)
     order = np.argsort([r.hole_number for r in results], kind="stable")
     return [results[i] for i in order], fit_ms
+
+
+def radiance_results(
+    candidates: Sequence, results: Sequence[HoleResult], rig: RigKnowledge, config: InspectionConfig
+) -> list[HoleResult]:
+    """The results with the sensor-lag term at the panel's measured radiance (``rig.panel_frame``).
+
+    Each measured countersink's bandwidth comes from the frame (:func:`countersink.radiance.frame_lag_cutoffs`:
+    its own reading, or the sweep's slowest where it is not in the frame); its candidate is measured again with
+    that bandwidth in the budget (the fit is deterministic: only ``u_depth_mm`` and ``U_depth_mm`` change). With
+    no hole read in the frame the results stay as they were (the lit panel's bandwidth).
+    """
+    frame = rig.panel_frame
+    if frame is None:
+        return list(results)
+    idx = [i for i, r in enumerate(results) if r.is_countersink and r.R_px > r.r_px > 0]
+    cutoffs, _ = frame_lag_cutoffs(frame, [results[i] for i in idx], rig.flow_px_s, rig.photoreceptor_cutoff_hz)
+    out = list(results)
+    cam = rig.camera
+    resolved = config.resolved(cam.focal_px, rig.standoff_mm)
+    for i, f in zip(idx, cutoffs, strict=True):
+        if f is None:
+            continue
+        inputs = replace(rig_budget_inputs(cam, resolved, 2.0 * results[i].r_mm), photoreceptor_cutoff_hz=f)
+        out[i] = measure_candidate(candidates[i], cam, rig.standoff_mm, config, budget=inputs)
+    return out
 
 
 def split_holes(results: Sequence[HoleResult], ground_truth: dict, rig: RigKnowledge, hole_ids: Sequence[str]) -> int:
@@ -485,6 +535,14 @@ def simulate_cell(cell: StressCell, trial: int, *, dvs_overrides: dict[str, floa
     return simulate_sweep(cfg), wp
 
 
+def sweep_frame(sim, sensor_seed: int) -> IntensityFrame:
+    """The sweep's intensity frame, taken once, at the middle of the sweep (the middle of the robot's path, which
+    the rig knows; the grid's holes are centred on it): :func:`countersink.simulation.aps.aps_frame` with the
+    default APS readout, its noise seeded by ``[sensor_seed, APS_FRAME_STREAM]`` (apart from the events')."""
+    t = sim.trajectory.t_us
+    return aps_frame(sim, 0.5 * (float(t[0]) + float(t[-1])), np.random.default_rng([sensor_seed, APS_FRAME_STREAM]))
+
+
 def rig_knowledge(cell: StressCell, sim, workpiece: Workpiece) -> RigKnowledge:
     """What a user states about the cell's rig: camera file, standoff, commanded velocity, hole sizes and
     countersink angle (nominal)."""
@@ -513,11 +571,14 @@ def run_cell(
     *,
     warm_up: bool = False,
     dvs_overrides: dict[str, float] | None = None,
+    panel_frame: bool = False,
 ) -> None:
     """Simulate, inspect and score every trial of a cell; append its rows to ``run``.
 
     ``warm_up`` inspects the first sweep once untimed before timing it (numba compilation); ``dvs_overrides``
-    goes to :func:`simulate_cell`.
+    goes to :func:`simulate_cell`; ``panel_frame`` gives the inspection an intensity frame of each sweep
+    (:func:`sweep_frame`) as its measurement of the panel's radiance (``RigKnowledge.panel_frame``; default
+    False: none, the rows exactly as without the option).
     """
     wp = cell_workpiece(cell)
     ids = [h.hole_id for h in wp.countersinks]
@@ -530,6 +591,8 @@ def run_cell(
         sim, _ = simulate_cell(cell, k, dvs_overrides=dvs_overrides)
         t_sim = time.perf_counter() - t0
         rig = rig_knowledge(cell, sim, wp)
+        if panel_frame:
+            rig = replace(rig, panel_frame=sweep_frame(sim, cell.seed + 1 + k))
         cfg = inspection_config(rig)
         if warm_up and k == 0:
             inspect_timed(sim.events, rig, cfg)
@@ -640,6 +703,7 @@ def run_stress(
     split_file: str | Path = SPLIT_FILE,
     log: Callable[[str], None] | None = None,
     warm_up: bool = True,
+    panel_frame: bool = False,
 ) -> StressRun:
     """Run the given cells; ``warm_up`` inspects the first sweep once untimed (numba compilation).
 
@@ -654,6 +718,8 @@ def run_stress(
         Receives one line per cell.
     warm_up : bool
         Compile the inspection kernels before timing (else the first cell's fit time holds compilation).
+    panel_frame : bool
+        Give each sweep's inspection its intensity frame (:func:`run_cell`).
     """
     if trials < 1:
         raise ValueError(f"trials must be >= 1, got {trials}")
@@ -665,7 +731,7 @@ def run_stress(
         raise ValueError(f"cells {bad} are not in the split file {split_file} (0..{sp['n_cells'] - 1})")
     t0 = time.perf_counter()
     for n, i in enumerate(cells):
-        run_cell(draw_cell(i, sp["master_seed"]), trials, run, log, warm_up=warm_up and n == 0)
+        run_cell(draw_cell(i, sp["master_seed"]), trials, run, log, warm_up=warm_up and n == 0, panel_frame=panel_frame)
     run.wall_s = time.perf_counter() - t0
     return run
 

@@ -147,6 +147,8 @@ class SweepResult:
 
     ``trajectory`` is the camera's path in the panel's frame (for a tilted panel, the path given or planned,
     re-expressed by :func:`tilt_panel`), so :func:`project_panel_points` of it projects the panel's points.
+    ``scene`` is the scene the events were rendered from (:func:`countersink.simulation.aps.aps_frame` renders
+    an intensity frame of it).
     """
 
     events: np.ndarray
@@ -156,6 +158,7 @@ class SweepResult:
     true_holes: list[TrueHole]
     roi_rows: tuple[int, int]
     n_render_samples: int
+    scene: SceneArrays | None = None
 
 
 def sweep_trajectory(config: SweepConfig, rng: np.random.Generator) -> Trajectory:
@@ -374,7 +377,7 @@ def simulate_sweep(config: SweepConfig, trajectory: Trajectory | None = None, *,
     )
     gt = ground_truth(true_holes, traj, cam, config)
     gt.update(panel_truth)
-    return SweepResult(events, metadata, gt, traj, true_holes, (r0, r1), len(times))
+    return SweepResult(events, metadata, gt, traj, true_holes, (r0, r1), len(times), scene)
 
 
 def _run_kernel(
