@@ -167,7 +167,9 @@ class BudgetInputs:
     edge_residual_px : float
         Standard uncertainty of ``R - r`` from the edge localisation model, px.
     photoreceptor_cutoff_hz : float
-        The sensor's photoreceptor bandwidth at full illumination, Hz (the ``sensor_lag`` term; 0: none).
+        The photoreceptor bandwidth the ``sensor_lag`` term takes, Hz (0: none): by default the sensor's at full
+        illumination (the lit panel's); at a hole whose radiance was measured, the bandwidth at its edges'
+        measured intensities (:func:`countersink.radiance.lag_cutoff_hz`, from an intensity frame of the sweep).
     coverage_factor : float
         ``k`` of ``U = k u``.
     """
