@@ -61,8 +61,9 @@ class InspectionConfig:
         (its ``min_detection_fraction`` keeps the tracker's default; tracks dropped by either rule are
         counted in ``HoleDetector.tracker.n_dropped``).
     fit_batches : int
-        Observations nearest the principal point merged for the fit of a hole that never came within
-        ``max_fit_distance_px`` of it (an off-axis hole).
+        Observations nearest the principal point merged for the fit of a hole with fewer than this many
+        observations within ``max_fit_distance_px`` of its closest approach (a fast sweep, or a track cut by the
+        sweep's end).
     max_fit_points : int
         Merged events beyond this are thinned by a fixed stride before the fit, which bounds its cost (linear
         in the points: at most ``1 + 4 restart_rounds`` Levenberg-Marquardt fits of at most this many points).
@@ -113,10 +114,23 @@ class InspectionConfig:
         The "fractions" rule: each edge must hold this fraction of the fitted points and cover this
         fraction of the angular sectors.
     max_fit_distance_px : float or None
-        Observations whose centre was within this of the principal point are merged for the fit (at the
-        crossing instant); a hole whose closest approach is farther is flagged ``"off_axis"``. None: the
-        distance at which the parallax between the two edges, ``d Z' / (Z + Z')``, reaches the edge's
-        standard deviation (:func:`countersink.scales.pixel_scales`).
+        The merge window along the track: observations whose centre was within this of the hole's closest
+        approach to the principal point are merged for the fit (at the crossing instant); a hole fitted farther
+        along its track than this from its closest approach (a track cut by the sweep's end) is flagged
+        ``"off_axis"``. None: ``F tan`` :data:`countersink.scales.VIEW_ANGLE_TOLERANCE_DEG`, or less where the
+        bore edge's parallax smear over the window, ``s Z' / (Z + Z')``, would exceed the edge's standard
+        deviation (:func:`countersink.scales.pixel_scales`).
+    max_track_offset_px : float or None
+        A hole whose closest approach to the principal point is farther than this (the track's lateral offset:
+        the sweep line beside the row of holes) is flagged ``"off_axis"`` and not measured. None: ``F tan``
+        :data:`countersink.scales.TRACK_OFFSET_VIEW_ANGLE_DEG` (docs/scales.md, the off-track study); with
+        ``correct_parallax`` off, or less where the two edges' parallax offset, ``d Z' / (Z + Z')``, would exceed
+        the edge's standard deviation.
+    correct_parallax : bool
+        A countersink fitted farther from the principal point than ``max_fit_distance_px`` (a sweep line beside the
+        row) has its bore's points moved by the parallax between its two edges, ``(c - p) Z' / (Z + Z')`` with
+        ``Z'`` from a first fit, and is fitted again (:func:`countersink.measure.parallax_corrected`). Off: one
+        concentric fit, the edges' offset left in it (docs/scales.md, the off-track study).
     max_edge_radius_px : float or None
         A two-edge fit whose outer circle is larger than this is no countersink of the expected sizes (a plain
         hole's bore paired with texture or a scratch): the hole is fitted with one circle. None: the largest
@@ -233,6 +247,8 @@ class InspectionConfig:
     min_edge_fraction: float = 0.05
     min_edge_coverage: float = 0.25
     max_fit_distance_px: float | None = None
+    max_track_offset_px: float | None = None
+    correct_parallax: bool = True
     max_edge_radius_px: float | None = None
     edge_correction: bool = False
     restart_half_ring: bool = True
@@ -328,6 +344,7 @@ class InspectionConfig:
             self.hole_sizes or DEFAULT_HOLE_SIZES,
             flow_speed_px_s=flow_speed_px_s,
             timestamp_jitter_s=self.timestamp_jitter_s,
+            parallax_corrected=self.correct_parallax,
         )
         derived = {name: getattr(sc, name) for name in _DERIVED_PX if getattr(self, name) is None}
         return replace(self, **derived)
@@ -342,6 +359,7 @@ _DERIVED_PX = (
     "gate_px",
     "min_edge_separation_px",
     "max_fit_distance_px",
+    "max_track_offset_px",
     "max_edge_radius_px",
 )
 

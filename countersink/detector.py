@@ -420,13 +420,17 @@ class HoleDetector:
         The crossing time ``t_c`` is the closest approach of the constant-flow line through the observation
         nearest the principal point (clamped to the observed time span: a hole cut by the end of the sweep is
         fitted where it was last seen). Every observation whose centre was within ``max_fit_distance_px`` of
-        the principal point is used (the fit window: the smaller of a view-angle bound and the parallax bound,
-        :func:`countersink.scales.pixel_scales`); its events are moved to ``t_c`` along the mean of its
-        own flow and the nearest observation's flow times ``t_c - t_ref`` (exact for a constant acceleration,
-        and simply that flow at a constant velocity). With fewer such observations than ``fit_batches`` (a fast
-        sweep moves the image by a large part of the window in one batch, or the hole never came near the axis)
-        the ``fit_batches`` nearest ones are used. More than ``max_fit_points`` merged events are thinned by a
-        fixed stride (the fit's cost is bounded; its precision is set by the edge width long before that).
+        the hole's position at ``t_c`` is used: the fit window runs *along the track* about the closest
+        approach (the smaller of a view-angle bound and the parallax bound,
+        :func:`countersink.scales.pixel_scales`), whatever the track's lateral offset from the principal point
+        (a sweep line beside the row of holes; the offset itself is bounded by the fitter,
+        ``max_track_offset_px``). On a track through the principal point this is the distance from it, the
+        former window. Its events are moved to ``t_c`` along the mean of its own flow and the nearest
+        observation's flow times ``t_c - t_ref`` (exact for a constant acceleration, and simply that flow at a
+        constant velocity). With fewer such observations than ``fit_batches`` (a fast sweep moves the image by
+        a large part of the window in one batch, or the track was cut by the sweep's end) the ``fit_batches``
+        nearest ones are used. More than ``max_fit_points`` merged events are thinned by a fixed stride (the
+        fit's cost is bounded; its precision is set by the edge width long before that).
         """
         c = self.config
         best = rep.best
@@ -440,7 +444,7 @@ class HoleDetector:
         dt0 = (t_fit - near.t_ref_us) / US_PER_S
         cx0, cy0 = near.x_px + float(f0[0]) * dt0, near.y_px + float(f0[1]) * dt0
         dist = math.hypot(cx0 - self.principal_point[0], cy0 - self.principal_point[1])
-        used = [ob for ob in rep.observations if ob.distance_to_principal_px <= c.max_fit_distance_px]
+        used = [ob for ob in rep.observations if math.hypot(ob.x_px - cx0, ob.y_px - cy0) <= c.max_fit_distance_px]
         if len(used) < len(best):  # fast sweeps: a batch moves the image by a large part of the window
             used = list(best)
         xs, ys, ps, ts = [], [], [], []

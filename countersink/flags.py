@@ -14,8 +14,9 @@ from enum import StrEnum
 class QualityFlag(StrEnum):
     """Quality flags of a hole result (set by the fitter, :mod:`countersink.pipeline`, or the report service)."""
 
-    #: The hole's closest approach to the principal point is farther than the fit window
-    #: (``InspectionConfig.max_fit_distance_px``): fitted off the axis, where the concentric model degrades.
+    #: The hole's closest approach to the principal point is farther than ``InspectionConfig.max_track_offset_px``
+    #: (the sweep line too far beside it), or it was fitted farther along its track than the merge window
+    #: (``max_fit_distance_px``) from its closest approach (a track cut by the sweep's end): not measured reliably.
     OFF_AXIS = "off_axis"
     #: The single circle of a plain hole covers less than ``min_edge_coverage`` of its angular sectors.
     LOW_COVERAGE = "low_coverage"

@@ -621,6 +621,41 @@ def _two_edges_present(points_px: np.ndarray, polarity: np.ndarray, fit, c: Insp
     return inner.present and outer.present
 
 
+def track_offsets_px(cand: HoleCandidate) -> tuple[float, float]:
+    """Where a hole was fitted against its track: ``(along, lateral)``, px.
+
+    ``along`` is how far along its track the fit instant lies from the hole's closest approach to the principal
+    point, ``|u| |t_ref - t_closest|`` (0 when the track passed its closest approach; large when the sweep's end
+    cut it and the fit was clamped to where it was last seen); ``lateral`` is the closest approach's distance from
+    the principal point (the track's offset: a sweep line beside the row of holes), from the fit position's
+    distance ``d``: the track is the constant-flow line through it, so ``d^2 = along^2 + lateral^2``. Without the
+    flow (a sender that did not carry it) the whole distance counts as ``along``: the former disc about the
+    principal point.
+
+    Parameters
+    ----------
+    cand : HoleCandidate
+        ``distance_to_principal_px``, ``t_ref_us``, ``t_closest_us`` and ``flow_px_s`` are used.
+
+    Returns
+    -------
+    (float, float)
+        Distances in the image, px.
+    """
+    dist = float(cand.distance_to_principal_px)
+    if cand.flow_px_s is None:
+        return dist, 0.0
+    along = math.hypot(*cand.flow_px_s) * abs(float(cand.t_ref_us) - float(cand.t_closest_us)) / 1e6
+    along = min(along, dist)  # the fit instant is rounded to 1 us: never more than the whole distance
+    return along, math.sqrt(max(dist * dist - along * along, 0.0))
+
+
+def _off_track(cand: HoleCandidate, c: InspectionConfig) -> bool:
+    """The hole passed the principal point farther than the merge window's half-width: its standoff and its tilt
+    are not measured (their studies, docs/standoff.md, covered only holes within the window of the axis)."""
+    return track_offsets_px(cand)[1] > c.max_fit_distance_px
+
+
 def _measured_standoff(
     cand: HoleCandidate, edges: tuple, two_edges: bool, standoff_mm: float, c: InspectionConfig, flags: list
 ) -> StandoffEstimate:
@@ -629,13 +664,17 @@ def _measured_standoff(
 
     Not measured off the axis (``"off_axis"``): such a hole's events come from the end of its track, a few
     batches cut by the sensor's edge or the sweep's start (on three development sweeps 2 such holes of 15 were over 5 of
-    their stated u off, against 2.6 % of the on-axis holes beyond 2.09 u).
+    their stated u off, against 2.6 % of the on-axis holes beyond 2.09 u). Nor off the track (:func:`_off_track`:
+    measured at the right instant, but on a track farther from the principal point than the merge window, where the
+    standoff's flow-scale measurement was never studied): the commanded standoff is used there.
     """
     h, k, big_r, r = edges
     if not c.measure_standoff:
         return StandoffEstimate(math.nan, math.nan, math.nan, math.nan, 0, "not asked for")
     if QualityFlag.OFF_AXIS in flags:
         return StandoffEstimate(math.nan, math.nan, math.nan, math.nan, 0, "off axis")
+    if _off_track(cand, c):
+        return StandoffEstimate(math.nan, math.nan, math.nan, math.nan, 0, "off the track")
     so = standoff_at_hole(
         cand.points_px,
         cand.dt_s,
@@ -736,6 +775,41 @@ def calibration_replaced_mm(
     )
 
 
+def parallax_corrected(cand: HoleCandidate, first: HoleResult, camera: CameraIntrinsics, standoff_mm: float):
+    """The candidate with its bore's points moved to where a bore concentric with the rim in the image would put them.
+
+    The two edges are concentric on the part, at different depths: the rim at the standoff ``Z``, the bore's edge at
+    ``Z + Z'``. Projected, the bore's centre lies nearer the principal point ``p`` than the rim's ``c``, at
+    ``p + (c - p) Z / (Z + Z')``, i.e. displaced by ``(c - p) Z' / (Z + Z')`` (0.78 px for a 0.8 mm deep countersink
+    9 mm beside the axis at 90 mm). Scaling the bore's points about ``p`` by ``(Z + Z') / Z`` (taking them to the
+    panel at their own depth, as :mod:`countersink.perpendicularity` and :mod:`countersink.standoff` do) would also
+    scale their radius, which the perspective depth already reads at ``Z + Z'``; moving them by that displacement
+    alone makes the two circles concentric and keeps the image radius the depth formula expects.
+
+    Parameters
+    ----------
+    cand : HoleCandidate
+    first : HoleResult
+        A first two-edge fit of ``cand``: its centre, radii and depth ``Z'`` (px, mm). The points nearer its bore
+        than its rim (distance from its centre below ``(r + R) / 2``: the bore's edge and the bore's interior, both
+        at or below ``Z + Z'``) are moved.
+    camera : CameraIntrinsics
+    standoff_mm : float
+        ``Z``, mm.
+
+    Returns
+    -------
+    HoleCandidate
+        ``cand`` with ``points_px`` replaced (everything else as it was).
+    """
+    h, k = first.center_px
+    z, zp = float(standoff_mm), float(first.depth_mm)
+    shift = np.array([h - camera.cx_px, k - camera.cy_px]) * (zp / (z + zp))
+    pts = cand.points_px
+    inner = np.hypot(pts[:, 0] - h, pts[:, 1] - k) < 0.5 * (first.r_px + first.R_px)
+    return replace(cand, points_px=pts + np.where(inner[:, None], shift[None, :], 0.0))
+
+
 def measure_candidate(
     cand: HoleCandidate,
     camera: CameraIntrinsics,
@@ -744,6 +818,12 @@ def measure_candidate(
     budget: BudgetInputs | None = None,
 ) -> HoleResult:
     """Fit one hole's edges and compute its dimensions (the fitter's job; pure function).
+
+    A countersink whose track passed the principal point farther than the merge window (:func:`_off_track`: the
+    sweep line beside the row) is fitted twice when ``correct_parallax`` is on: the first fit's depth sets how far
+    its bore's edge is displaced against its rim by the parallax, and the points so made concentric
+    (:func:`parallax_corrected`) are fitted again; that second fit is the result. On the track (within the window)
+    the displacement is below 0.18 px and the hole is fitted once, as before.
 
     Parameters
     ----------
@@ -758,11 +838,27 @@ def measure_candidate(
         and the workpiece files state, the documented defaults for the rest).
     """
     c = (config or InspectionConfig()).resolved(camera.focal_px, standoff_mm)
+    first = _measure_once(cand, camera, standoff_mm, c, budget)
+    if not (c.correct_parallax and first.is_countersink and math.isfinite(first.depth_mm) and _off_track(cand, c)):
+        return first
+    return _measure_once(parallax_corrected(cand, first, camera, standoff_mm), camera, standoff_mm, c, budget)
+
+
+def _measure_once(
+    cand: HoleCandidate,
+    camera: CameraIntrinsics,
+    standoff_mm: float,
+    c: InspectionConfig,
+    budget: BudgetInputs | None,
+) -> HoleResult:
+    """One fit of :func:`measure_candidate` (``c`` resolved)."""
     cam = camera
     pts, pol = cand.points_px, cand.polarity
     flags: list[QualityFlag] = []
-    dist = float(cand.distance_to_principal_px)
-    if dist > c.max_fit_distance_px:
+    # off the axis: fitted away from its closest approach (a track cut by the sweep's end), or a closest approach
+    # too far from the principal point (the sweep line beside the row: docs/scales.md, the off-track study)
+    along, lateral = track_offsets_px(cand)
+    if along > c.max_fit_distance_px or lateral > c.max_track_offset_px:
         flags.append(QualityFlag.OFF_AXIS)
     if cand.n_batches < 2:
         flags.append(QualityFlag.SINGLE_BATCH)
@@ -808,7 +904,7 @@ def measure_candidate(
             angle_deg=c.angle_deg,
             perspective=c.perspective_depth,
         )
-        if c.measure_tilt:
+        if c.measure_tilt and not _off_track(cand, c):  # the tilt's study covered on-track holes only
             tilt = measure_axis_tilt(
                 cand.points_px,
                 cand.polarity,

@@ -279,6 +279,13 @@ PARALLAX_TOLERANCE_EDGE_SIGMAS = 1.0
 #: -0.025/-0.062 mm (130 px) and let a circle inside a pilot hole's bore pass for a second edge. 1.3 deg is the
 #: 20 px window at the development rig (8 mm lens, 9 um pixels), the best compromise over that grid.
 VIEW_ANGLE_TOLERANCE_DEG = 1.3
+#: Largest viewing angle of a hole's closest approach to the principal point (the track's lateral offset, the
+#: angle between the optical axis and the ray to the hole's centre when it passes nearest it) at which the hole
+#: is measured, degrees; farther, it is ``off_axis``. A separate direction from :data:`VIEW_ANGLE_TOLERANCE_DEG`
+#: (the merge window *along* the track, measured from the closest approach): there the hole's appearance
+#: changes *within* one fit, here the whole fit sees the hole under one angle. From the off-track sensitivity
+#: study in docs/scales.md (workpiece A, lines 0-12 mm beside the row at 0.5 and 1 m/s; benchmarks/off_track.py).
+TRACK_OFFSET_VIEW_ANGLE_DEG = 7.6
 
 
 def edge_width_px(flow_speed_px_s: float, timestamp_jitter_s: float = DEFAULT_TIMESTAMP_JITTER_S) -> float:
@@ -312,8 +319,12 @@ class PixelScales:
     min_edge_separation_px : float
         Smallest ``R - r`` that resolves two edges.
     max_fit_distance_px : float
-        Farthest distance of a hole's centre from the principal point at which its events are merged into
-        the fit (and beyond which its closest approach is ``off_axis``).
+        Half-width of the merge window along the track: an observation whose centre is within this distance of
+        the hole's closest approach to the principal point is merged into the fit (and a fit instant farther
+        along the track than this from the closest approach, a track cut by the sweep's end, is ``off_axis``).
+    max_track_offset_px : float
+        Farthest distance of a hole's closest approach from the principal point (the track's lateral offset) at
+        which the hole is measured; farther, it is ``off_axis``.
     max_edge_radius_px : float
         Largest radius an edge of these holes can have in the image: a larger circle is not one of their edges.
     """
@@ -327,6 +338,7 @@ class PixelScales:
     gate_px: float
     min_edge_separation_px: float
     max_fit_distance_px: float
+    max_track_offset_px: float
     max_edge_radius_px: float
 
 
@@ -337,6 +349,7 @@ def pixel_scales(
     *,
     flow_speed_px_s: float = 0.0,
     timestamp_jitter_s: float = DEFAULT_TIMESTAMP_JITTER_S,
+    parallax_corrected: bool = True,
 ) -> PixelScales:
     """Derive every pixel scale of the inspection from physics.
 
@@ -352,6 +365,9 @@ def pixel_scales(
         Image speed of the panel, ``F |v| / Z``, px/s (the nominal sweep's).
     timestamp_jitter_s : float
         Sensor timestamp jitter (standard deviation), s.
+    parallax_corrected : bool
+        The fitter takes the parallax between a countersink's two edges out off the track
+        (``InspectionConfig.correct_parallax``): the lateral bound is then the view angle's alone.
 
     Returns
     -------
@@ -376,12 +392,20 @@ def pixel_scales(
     - ``min_edge_separation_px = w``: two edges closer than one edge width merge into one ridge;
     - ``max_edge_radius_px = R + w``: no edge of these holes lies farther out (a larger "outer edge" of a
       plain hole is texture, a scratch or a neighbour's ring);
-    - ``max_fit_distance_px``: the smaller of two bounds. Parallax: off the axis the bore's edge (at
-      ``Z + Z'``) is displaced against the surface edge by ``d Z' / (Z + Z')`` for a centre ``d`` px from the
-      principal point; positions up to ``k sigma_e (Z + Z'_max) / Z'_max`` displace it by at most ``k`` edge
-      sigmas (``k`` = :data:`PARALLAX_TOLERANCE_EDGE_SIGMAS`). Appearance: ``F tan(theta_max)`` with
-      ``theta_max`` = :data:`VIEW_ANGLE_TOLERANCE_DEG` (a sensitivity study; the binding bound on the
-      development rig).
+    - ``max_fit_distance_px`` (the merge window along the track, about the closest approach): the smaller of
+      two bounds. Parallax: the bore's edge (at ``Z + Z'``) moves with the flow ``F |v| / (Z + Z')``, slower than
+      the surface edge the events are warped with, so merging an observation ``s`` px along the track from the
+      fit instant smears the bore's edge by ``s Z' / (Z + Z')``; up to ``k sigma_e (Z + Z'_max) / Z'_max`` that
+      is at most ``k`` edge sigmas (``k`` = :data:`PARALLAX_TOLERANCE_EDGE_SIGMAS`). Appearance:
+      ``F tan(theta_max)`` with ``theta_max`` = :data:`VIEW_ANGLE_TOLERANCE_DEG` (a sensitivity study; the
+      binding bound on the development rig).
+    - ``max_track_offset_px`` (the lateral offset of the closest approach from the principal point):
+      ``F tan(theta_off)`` with ``theta_off`` = :data:`TRACK_OFFSET_VIEW_ANGLE_DEG` (the off-track sensitivity
+      study). A centre ``d`` px from the principal point has its bore's edge displaced against the surface edge
+      by ``d Z' / (Z + Z')`` toward the principal point; the fitter moves the bore's points back by it
+      (:func:`countersink.measure.parallax_corrected`). Without that (``parallax_corrected`` False) the
+      concentric model absorbs the offset only up to ``k`` edge sigmas: the same parallax bound as above then
+      applies too.
     """
     if not (math.isfinite(focal_px) and focal_px > 0):
         raise ValueError(f"focal_px must be positive, got {focal_px}")
@@ -402,8 +426,12 @@ def pixel_scales(
     max_radius = 0.5 * (one_hole + merged) if merged > one_hole else one_hole + w
     depth = holes.max_depth_mm
     d_max = float(focal_px) * math.tan(math.radians(VIEW_ANGLE_TOLERANCE_DEG))
+    offset_max = float(focal_px) * math.tan(math.radians(TRACK_OFFSET_VIEW_ANGLE_DEG))
     if depth > 0:
-        d_max = min(d_max, PARALLAX_TOLERANCE_EDGE_SIGMAS * sigma * (standoff_mm + depth) / depth)
+        parallax = PARALLAX_TOLERANCE_EDGE_SIGMAS * sigma * (standoff_mm + depth) / depth
+        d_max = min(d_max, parallax)
+        if not parallax_corrected:
+            offset_max = min(offset_max, parallax)
     return PixelScales(
         px_per_mm=s,
         edge_width_px=w,
@@ -414,5 +442,6 @@ def pixel_scales(
         gate_px=round(beta, 2),
         min_edge_separation_px=w,
         max_fit_distance_px=d_max,
+        max_track_offset_px=offset_max,
         max_edge_radius_px=round(big_r + w, 2),
     )
