@@ -775,7 +775,9 @@ def calibration_replaced_mm(
     )
 
 
-def parallax_corrected(cand: HoleCandidate, first: HoleResult, camera: CameraIntrinsics, standoff_mm: float):
+def parallax_corrected(
+    cand: HoleCandidate, first: HoleResult, camera: CameraIntrinsics, standoff_mm: float
+) -> HoleCandidate:
     """The candidate with its bore's points moved to where a bore concentric with the rim in the image would put them.
 
     The two edges are concentric on the part, at different depths: the rim at the standoff ``Z``, the bore's edge at

@@ -285,7 +285,7 @@ VIEW_ANGLE_TOLERANCE_DEG = 1.3
 #: (the merge window *along* the track, measured from the closest approach): there the hole's appearance
 #: changes *within* one fit, here the whole fit sees the hole under one angle. From the off-track sensitivity
 #: study in docs/scales.md (workpiece A, lines 0-12 mm beside the row at 0.5 and 1 m/s; benchmarks/off_track.py).
-TRACK_OFFSET_VIEW_ANGLE_DEG = 7.6
+TRACK_OFFSET_VIEW_ANGLE_DEG = 9.4
 
 
 def edge_width_px(flow_speed_px_s: float, timestamp_jitter_s: float = DEFAULT_TIMESTAMP_JITTER_S) -> float:
