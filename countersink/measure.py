@@ -629,8 +629,8 @@ def track_offsets_px(cand: HoleCandidate) -> tuple[float, float]:
     cut it and the fit was clamped to where it was last seen); ``lateral`` is the closest approach's distance from
     the principal point (the track's offset: a sweep line beside the row of holes), from the fit position's
     distance ``d``: the track is the constant-flow line through it, so ``d^2 = along^2 + lateral^2``. Without the
-    flow (a sender that did not carry it) the whole distance counts as ``along``: the former disc about the
-    principal point.
+    flow (a sender that did not carry it), or with a zero flow (the camera at rest: no track, so no direction to
+    split along), the whole distance counts as ``along``: the former disc about the principal point.
 
     Parameters
     ----------
@@ -643,7 +643,7 @@ def track_offsets_px(cand: HoleCandidate) -> tuple[float, float]:
         Distances in the image, px.
     """
     dist = float(cand.distance_to_principal_px)
-    if cand.flow_px_s is None:
+    if cand.flow_px_s is None or math.hypot(*cand.flow_px_s) == 0.0:
         return dist, 0.0
     along = math.hypot(*cand.flow_px_s) * abs(float(cand.t_ref_us) - float(cand.t_closest_us)) / 1e6
     along = min(along, dist)  # the fit instant is rounded to 1 us: never more than the whole distance

@@ -84,6 +84,10 @@ def test_track_offsets_split_the_distance_into_along_and_lateral():
     # a sender without the flow: the whole distance is along the track (the former disc)
     cand = replace(_candidate(60.0), flow_px_s=None)
     assert track_offsets_px(cand) == (pytest.approx(60.0, abs=1e-3), 0.0)
+    # a camera at rest (zero flow: the robot stopped with the hole in view) has no track either: the former disc,
+    # so such a hole 60 px from the principal point stays off_axis rather than passing for an off-track one
+    cand = replace(_candidate(60.0), flow_px_s=(0.0, 0.0))
+    assert track_offsets_px(cand) == (pytest.approx(60.0, abs=1e-3), 0.0)
 
 
 def test_a_hole_passing_beside_the_principal_point_is_measured_and_one_beyond_the_bound_is_off_axis():
