@@ -10,11 +10,12 @@ within a quarter of the along-row spacing).
 
 What it shows (the lead's run, seed 1, part seed 5): with ``N_e`` = 10 000 a batch lasts 0.65 ms (15 M events/s with
 twelve holes in view), a hole's cluster holds fewer than ``min_cluster_events`` (300) of it, and nothing is detected
-between about 10 and 100 ms: every result is ``off_axis`` (fitted at a track's end). With 30 000, all 12 are tracked
-through their closest approach and measured. Both constants are event counts, set for one hole in view: batching
-by image motion instead is the change this points to (not made).
+between about 10 and 100 ms: every result is ``off_axis`` (fitted at a track's end). With 25 000 (1.6 ms, the
+duration of a default batch in the main job's 6 M events/s: 8 px of image motion at 0.5 m/s) and with 30 000, all
+12 are tracked through their closest approach and measured. Both constants are event counts, set for one hole in
+view: batching by image motion instead is the change this points to (not made).
 
-Run ``python benchmarks/rows_in_view.py [--batch-events 10000 30000]`` (about 2 min: one simulated sweep).
+Run ``python benchmarks/rows_in_view.py [--batch-events 10000 25000 30000]`` (about 2 min: one simulated sweep).
 """
 
 from __future__ import annotations
@@ -49,7 +50,9 @@ def three_rows() -> Workpiece:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--batch-events", type=int, nargs="+", default=[10_000, 30_000], help="N_e values to compare")
+    ap.add_argument(
+        "--batch-events", type=int, nargs="+", default=[10_000, 25_000, 30_000], help="N_e values to compare"
+    )
     ap.add_argument("--speed", type=float, default=0.5, help="sweep speed, m/s")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--part-seed", type=int, default=5)
