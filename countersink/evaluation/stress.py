@@ -386,15 +386,15 @@ class RigKnowledge:
     photoreceptor_cutoff_hz: float = DEFAULT_PHOTORECEPTOR_CUTOFF_HZ
 
     @property
-    def flow_x_px_s(self) -> float:
-        """The commanded image flow along x, ``-F v_x / Z``, px/s (what a cell's results are scored with)."""
-        return -self.camera.focal_px * self.velocity_camera_m_s[0] * 1000.0 / self.standoff_mm
-
-    @property
     def flow_px_s(self) -> tuple[float, float]:
         """The commanded image flow, ``-F v / Z`` along x and y, px/s."""
-        f = -self.camera.focal_px * 1000.0 / self.standoff_mm
-        return (f * self.velocity_camera_m_s[0], f * self.velocity_camera_m_s[1])
+        v = self.velocity_camera_m_s
+        return tuple(-self.camera.focal_px * float(v[i]) * 1000.0 / self.standoff_mm for i in (0, 1))
+
+    @property
+    def flow_x_px_s(self) -> float:
+        """The commanded image flow along x, px/s (what a cell's results are scored with)."""
+        return self.flow_px_s[0]
 
 
 def inspection_config(rig: RigKnowledge) -> InspectionConfig:
@@ -461,8 +461,7 @@ def split_holes(results: Sequence[HoleResult], ground_truth: dict, rig: RigKnowl
     A result belongs to a hole when its centre, at its reference time, lies inside the hole's true outer
     circle there (the truth's centre at ``t_center_us`` moved by the commanded image flow ``-F v / Z``).
     """
-    cam = rig.camera
-    flow = -cam.focal_px * np.asarray(rig.velocity_camera_m_s[:2], float) * 1000.0 / rig.standoff_mm  # px/s
+    flow = np.asarray(rig.flow_px_s, float)  # px/s
     wanted = set(hole_ids)
     n = 0
     for h in ground_truth["holes"]:
