@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -29,10 +28,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import tilt_bias as tb  # noqa: E402
 
-from countersink.camera import default_camera  # noqa: E402
-from countersink.config import InspectionConfig  # noqa: E402
-from countersink.perpendicularity import offset_from_result_mm  # noqa: E402
-from countersink.pipeline import inspect_events  # noqa: E402
 from countersink.simulation import simulate_sweep  # noqa: E402
 
 PASS_OFFSETS_MM = (0.0, 0.25, -0.25, 0.5, -0.5, 0.75)
@@ -47,19 +42,8 @@ def pass_offsets(off_mm: float, speed_m_s: float, seed: int, part_seed: int) -> 
     )
     sw = simulate_sweep(cfg)
     md = sw.metadata.sweep
-    cfg_in = InspectionConfig(measure_tilt=True, tilt_sweep_bias_mm=0.0, u_tilt_sweep_bias_mm=0.0)
-    res = inspect_events(sw.events, default_camera(), md.velocity_camera_m_s, md.standoff_mm, cfg_in)
-    gate_us = 0.3 * tb.SPACING_MM / (speed_m_s * 1e-3)
-    out = {}
-    for t in sw.ground_truth["holes"]:
-        near = [r for r in res if r.is_countersink and abs(r.t_closest_us - t["t_center_us"]) < gate_us]
-        if t["countersunk"] and len(near) == 1 and math.isfinite(near[0].axis_tilt_deg):
-            r = near[0]
-            off, _ = offset_from_result_mm(
-                r.axis_tilt_deg, r.u_axis_tilt_deg, r.axis_tilt_azimuth_deg, r.R_mm, r.r_mm, 100.0
-            )
-            out[t["hole_id"]] = [float(off[0]), float(off[1])]
-    return out
+    rows = tb.inspect(sw.events, md.velocity_camera_m_s, md.standoff_mm, sw.ground_truth, 0.0, 0.0)
+    return {r["hole_id"]: [float(r["offset"][0]), float(r["offset"][1])] for r in rows if r["found"]}
 
 
 def main() -> None:
